@@ -3,10 +3,12 @@
 A checkpoint is a ``torch.save`` dict loadable with ``weights_only=True``::
 
     format          "kitti-prep-checkpoint"
-    version         2 (version 1 predicted inverse depth; its weights do not fit)
+    version         3 (2 is read too: its Depth-net had independent scale heads,
+                    ``coarse_to_fine="none"``; version 1 predicted inverse depth and is refused)
     step            int, steps done
     stage           "depth" | "joint" | "objmotion"
-    model           dict: encoder, base_width, obj_width, max_disparity, init_disparity
+    model           dict: encoder, base_width, obj_width, max_disparity, init_disparity,
+                    coarse_to_fine
     train           dict: the TrainConfig of the run (JSON-able values)
     depth_net       state dict
     objmotion_net   state dict
@@ -24,7 +26,8 @@ import torch
 from kitti_prep.errors import CheckpointError
 
 FORMAT = "kitti-prep-checkpoint"
-VERSION = 2
+VERSION = 3
+READABLE = (2, 3)
 
 
 def save_checkpoint(path: str | os.PathLike, payload: dict) -> Path:
@@ -58,9 +61,11 @@ def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict:
                               f"file): {exc}") from exc
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise CheckpointError(f"checkpoint {path} is not a kitti-prep checkpoint")
-    if data.get("version") != VERSION:
+    if data.get("version") not in READABLE:
         raise CheckpointError(f"checkpoint {path} has version {data.get('version')}, this "
-                              f"kitti-prep reads version {VERSION}")
+                              f"kitti-prep reads versions {', '.join(map(str, READABLE))}")
+    if data["version"] == 2 and isinstance(data.get("model"), dict):
+        data["model"].setdefault("coarse_to_fine", "none")
     return data
 
 

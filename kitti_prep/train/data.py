@@ -17,6 +17,7 @@ bytes; :func:`to_float_images` makes ``(B, 3, 3, H, W)`` floats on the device)::
     instance_class (M,)          int64    M = max_instances, 0 where unused
     color          (4,)          float32  brightness, contrast, saturation, hue shift
     flipped        ()            bool
+    depth_frame    ()            int64    the frame (0, 1 or 2) the depth stage trains on
 
 Flips (each with probability ``flip_prob``) keep the geometry exact:
 
@@ -33,6 +34,10 @@ Flips (each with probability ``flip_prob``) keep the geometry exact:
 
 Colour augmentation parameters are drawn per sample (the same for all six images) and applied on
 the device by :func:`color_augment`; the networks see augmented images, the losses the originals.
+The depth stage needs only a stereo pair, so it trains on one frame of the triplet drawn per
+sample (``depth_frame``): every frame of a build is a training image, not only the middle ones
+(on short synthetic drives of 4 frames, twice as many distinct images).
+
 Randomness comes from a per-sample seed, so the stream is reproducible whatever the number of
 workers (:class:`StepSampler` hands out ``(index, seed)`` pairs).
 """
@@ -197,6 +202,7 @@ class TripletDataset(Dataset):
         if self.color_aug:
             color = np.array([rng.uniform(0.8, 1.2), rng.uniform(0.8, 1.2),
                               rng.uniform(0.8, 1.2), rng.uniform(-0.1, 0.1)], np.float32)
+        depth_frame = int(rng.integers(0, 3))
         return {
             "key": s["key"],
             "left": torch.from_numpy(s["left"]),
@@ -210,6 +216,7 @@ class TripletDataset(Dataset):
             "instance_class": torch.from_numpy(s["instance_class"].astype(np.int64)),
             "color": torch.from_numpy(color),
             "flipped": torch.tensor(bool(flipped)),
+            "depth_frame": torch.tensor(depth_frame, dtype=torch.int64),
         }
 
     def _limit_instances(self, s: dict) -> dict:

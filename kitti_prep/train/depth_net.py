@@ -14,6 +14,18 @@ to (the shard width), not of a training crop: a crop changes neither ``fx`` nor 
 disparity, so the same scene point gets the same target whether it is seen in a crop or not.
 The prediction biases start at ``init_disparity`` (0.03 of the width, about 10 m on KITTI at
 192x640), on the steep part of the sigmoid rather than in its flat tail.
+
+Coarse to fine (``coarse_to_fine="residual"``, the default): each finer scale predicts a
+correction of the coarser scale's logit upsampled bilinearly, so scale 0 starts from, and keeps,
+what the coarse scales found. With four independent heads (``"none"``) the coarse heads find the
+scene's disparity within a few hundred steps (their images are blurred, so the photometric basin
+is wide) while the full-resolution head, whose basin is about a pixel, can stay at its initial
+constant for a thousand steps or more: measured on the synthetic drives of
+``tests/bench/bench_learning.py`` (96 drives x 4 frames, 96x320), scale 0 stayed flat (D1-all
+93 %) until step ~1350 with ``"none"`` and fell from the first hundred steps with
+``"residual"``. monodepth and GeoNet pass the coarse disparity forward as an extra decoder
+input (``"concat"``); on the same data that stayed on the plateau as ``"none"`` did (its
+weights on the extra channel start random, so they carry no coarse-to-fine prior).
 """
 
 from __future__ import annotations
@@ -29,6 +41,7 @@ from kitti_prep.train.resnet import ResNetEncoder
 
 SCALES = (0, 1, 2, 3)
 MAX_DISPARITY = 0.3
+COARSE_TO_FINE = ("residual", "concat", "none")
 _MEAN, _STD = 0.45, 0.225
 
 
@@ -64,7 +77,12 @@ class DepthNet(nn.Module):
         max_disparity: largest disparity the sigmoid covers, as a fraction of the image width
             (0.3 as in monodepth).
         init_disparity: disparity (fraction of the width) that the untrained net predicts
-            everywhere; the prediction biases are set to it.
+            everywhere; the prediction biases are set to it (with ``"residual"`` the coarsest
+            head's, the finer ones' at 0, and every head's weights start at a tenth of the
+            default, so that the map each scale inherits and its corrections start small).
+        coarse_to_fine: ``"residual"`` (finer logits correct the upsampled coarser logit),
+            ``"concat"`` (the upsampled coarser disparity is an extra decoder input, as in
+            monodepth and GeoNet) or ``"none"`` (independent heads); module docstring.
 
     Input to :meth:`forward`: images (B, 3, H, W) float in [0, 1] (RGB); H and W multiples of
     32, at least 64.
@@ -76,8 +94,13 @@ class DepthNet(nn.Module):
     """
 
     def __init__(self, encoder: str = "resnet18", base_width: int = 64,
-                 max_disparity: float = MAX_DISPARITY, init_disparity: float = 0.03):
+                 max_disparity: float = MAX_DISPARITY, init_disparity: float = 0.03,
+                 coarse_to_fine: str = "residual"):
         super().__init__()
+        if coarse_to_fine not in COARSE_TO_FINE:
+            raise ConfigError(f"unknown coarse_to_fine {coarse_to_fine!r}; valid: "
+                              f"{', '.join(COARSE_TO_FINE)}")
+        self.coarse_to_fine = coarse_to_fine
         if not 0 < max_disparity <= 1:
             raise ConfigError(f"max_disparity must be in (0, 1], got {max_disparity}")
         if not 0 < init_disparity < max_disparity:
@@ -93,12 +116,20 @@ class DepthNet(nn.Module):
             c_in = enc[-1] if i == 4 else dec[i + 1]
             self.up0.append(_conv_elu(c_in, dec[i]))
             c_skip = enc[i - 1] if i > 0 else 0
-            self.up1.append(_conv_elu(dec[i] + c_skip, dec[i]))
+            c_disp = 1 if (coarse_to_fine == "concat" and i < 3) else 0
+            self.up1.append(_conv_elu(dec[i] + c_skip + c_disp, dec[i]))
         self.heads = nn.ModuleList(
             nn.Sequential(nn.ReflectionPad2d(1), nn.Conv2d(dec[s], 1, 3)) for s in SCALES)
         p = init_disparity / max_disparity
-        for head in self.heads:
-            nn.init.constant_(head[1].bias, math.log(p / (1.0 - p)))
+        for s, head in enumerate(self.heads):
+            if coarse_to_fine != "residual":
+                nn.init.constant_(head[1].bias, math.log(p / (1.0 - p)))
+                continue
+            # every scale inherits the coarsest map, and a finer head is a correction of it:
+            # small weights, so the untrained map is near p at every scale
+            with torch.no_grad():
+                head[1].weight.mul_(0.1)
+            nn.init.constant_(head[1].bias, math.log(p / (1.0 - p)) if s == SCALES[-1] else 0.0)
 
     def forward(self, images: torch.Tensor) -> list[torch.Tensor]:
         if images.ndim != 4 or images.shape[1] != 3:
@@ -109,11 +140,20 @@ class DepthNet(nn.Module):
         feats = self.encoder((images - _MEAN) / _STD)
         x = feats[-1]
         out: list[torch.Tensor | None] = [None] * len(SCALES)
+        logits: list[torch.Tensor | None] = [None] * len(SCALES)
         for k, i in enumerate(range(4, -1, -1)):
             x = F.interpolate(self.up0[k](x), scale_factor=2.0, mode="nearest")
             if i > 0:
                 x = torch.cat([x, feats[i - 1]], dim=1)
+            if self.coarse_to_fine == "concat" and i < 3:
+                x = torch.cat([x, F.interpolate(out[i + 1], scale_factor=2.0, mode="bilinear",
+                                                align_corners=False) / self.max_disparity], dim=1)
             x = self.up1[k](x)
             if i in SCALES:
-                out[i] = self.max_disparity * torch.sigmoid(self.heads[i](x))
+                logit = self.heads[i](x)
+                if self.coarse_to_fine == "residual" and i < 3:
+                    logit = logit + F.interpolate(logits[i + 1], scale_factor=2.0,
+                                                  mode="bilinear", align_corners=False)
+                logits[i] = logit
+                out[i] = self.max_disparity * torch.sigmoid(logit)
         return out  # type: ignore[return-value]

@@ -42,6 +42,8 @@ class ModelConfig:
         obj_width: first-layer width of ObjMotion-net (16 standard).
         max_disparity, init_disparity: Depth-net's largest and initial disparity, fractions of
             the image width (:class:`~kitti_prep.train.depth_net.DepthNet`).
+        coarse_to_fine: how Depth-net's scales build on each other (``"residual"``,
+            ``"concat"`` or ``"none"``; :mod:`kitti_prep.train.depth_net`).
     """
 
     encoder: str = "resnet50"
@@ -49,12 +51,14 @@ class ModelConfig:
     obj_width: int = 16
     max_disparity: float = 0.3
     init_disparity: float = 0.03
+    coarse_to_fine: str = "residual"
 
     def build(self) -> tuple[DepthNet, ObjMotionNet]:
         """Fresh networks of this architecture (random weights)."""
         if self.encoder not in ENCODERS:
             raise ConfigError(f"unknown encoder {self.encoder!r}; valid: {', '.join(ENCODERS)}")
-        depth = DepthNet(self.encoder, self.base_width, self.max_disparity, self.init_disparity)
+        depth = DepthNet(self.encoder, self.base_width, self.max_disparity, self.init_disparity,
+                         self.coarse_to_fine)
         return depth, ObjMotionNet(self.obj_width)
 
 

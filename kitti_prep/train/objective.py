@@ -2,7 +2,8 @@
 
 Stages (the paper's schedule):
 
-- ``depth``: Depth-net alone on the left image of frame t; ``L_lrp + lambda_disp * L_disp``
+- ``depth``: Depth-net alone on one left image per sample (the batch's ``depth_frame``, frame t
+  without it); ``L_lrp + lambda_disp * L_disp``
   with the paper's pre-training ``lambda_disp = 0.5``.
 - ``joint``: both networks; Depth-net runs on the left images of t-1, t and t+1 (the depths at
   t-1 and t+1 feed ``L_gc``); ``lambda_p L_p + lambda_lrp L_lrp + lambda_disp L_disp +
@@ -389,7 +390,8 @@ def forward_losses(batch: dict, depth_net: DepthNet, obj_net: ObjMotionNet | Non
     Returns:
         ``(terms, extra)``: ``terms`` maps the names of :data:`LOSS_TERMS` that the stage
         computes to scalar tensors (``total`` is the weighted sum); ``extra`` holds the
-        full-resolution depth of frame t ``depth_t`` (B, 1, H, W), the pseudo motions
+        full-resolution depth of frame t ``depth_t`` (B, 1, H, W; in the ``depth`` stage, of
+        the sample's ``depth_frame`` when the batch has one), the pseudo motions
         ``pseudo_motion`` (N, 2, 4, 4, camera t -> camera s), the objects' own motions
         ``object_motion`` (camera-t coordinates; both None without instances) and the instance
         index tensors ``batch_index``, ``instance_id``.
@@ -412,13 +414,19 @@ def forward_losses(batch: dict, depth_net: DepthNet, obj_net: ObjMotionNet | Non
     labels = labels.masked_fill(labels > classes.shape[1], 0)  # ids without a class slot
     aug_left = color_augment(left, batch["color"].to(device))
 
-    frames = [1] if stage == "depth" else [0, 1, 2]
+    frames = [0, 1, 2]
+    if stage == "depth":  # one stereo pair per sample: the drawn frame (t without one)
+        pick = batch["depth_frame"].to(device) if "depth_frame" in batch else None
+        frames = [1] if pick is None else [0]
+        if pick is not None:
+            rows = torch.arange(b, device=left.device)
+            left, right, aug_left = (x[rows, pick][:, None] for x in (left, right, aug_left))
     dp = run_depth_net(depth_net, aug_left, K, baseline, width, frames, stage == "objmotion",
                        weights.scale_mode)
     terms: dict[str, torch.Tensor] = {}
     if weights.lambda_lrp > 0 or weights.lambda_disp > 0:
         terms.update(stereo_terms(left, right, dp, weights))
-    extra: dict = {"depth_t": dp.of_frame(1)}
+    extra: dict = {"depth_t": dp.of_frame(frames[0] if stage == "depth" else 1)}
     if stage != "depth":
         bi, ii = select_instances(labels[:, 1], classes, weights.max_instances_per_batch)
         m = classes.shape[1]

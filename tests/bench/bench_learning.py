@@ -45,7 +45,7 @@ CONFIGS = {
     # data: (sequences, frames) per split. Whole images, no crop: a crop hides where a pixel
     # sits in the image, and the ground plane's disparity is mostly a function of the row.
     "cpu": {"encoder": "resnet18", "base_width": 16, "size": (96, 320), "crop": None,
-            "batch": 2, "depth_steps": 2000, "joint_steps": 400, "raw": (16, 10),
+            "batch": 2, "depth_steps": 3000, "joint_steps": 400, "raw": (96, 4),
             "flow": (16, 3), "tracking": (2, 20), "threads": 2},
     "gpu": {"encoder": "resnet50", "base_width": 64, "size": (192, 640), "crop": None,
             "batch": 2, "depth_steps": 20000, "joint_steps": 4000, "raw": (12, 60),

@@ -97,6 +97,17 @@ def test_load_checkpoint_errors(tmp_path):
     torch.save({"weights": 1}, other)
     with pytest.raises(CheckpointError, match="not a kitti-prep checkpoint"):
         load_checkpoint(other)
+    old = tmp_path / "v1.pt"
+    torch.save({"format": "kitti-prep-checkpoint", "version": 1}, old)
+    with pytest.raises(CheckpointError, match=r"v1.pt has version 1, .* reads versions 2, 3"):
+        load_checkpoint(old)
+
+
+def test_version_2_checkpoints_load_with_independent_scale_heads(tmp_path):
+    v2 = tmp_path / "v2.pt"
+    torch.save({"format": "kitti-prep-checkpoint", "version": 2, "model": {"encoder": "resnet18"}},
+               v2)
+    assert load_checkpoint(v2)["model"]["coarse_to_fine"] == "none"
 
 
 def test_train_init_from_weights_of_another_architecture_is_one_error(tmp_path):

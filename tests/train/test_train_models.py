@@ -137,3 +137,34 @@ def test_encoder_loads_torchvision_weights(tmp_path):
         load_encoder_weights(ResNetEncoder("resnet18", base_width=8), path)
     with pytest.raises(CheckpointError, match="do not exist"):
         load_encoder_weights(enc, tmp_path / "none.pth")
+
+
+@pytest.mark.parametrize("mode", ["residual", "concat", "none"])
+def test_depth_net_coarse_to_fine_modes_start_at_the_initial_disparity(mode):
+    torch.manual_seed(0)
+    net = DepthNet("resnet18", base_width=8, init_disparity=0.05, coarse_to_fine=mode).eval()
+    with torch.no_grad():
+        out = net(torch.rand(1, 3, 64, 128))
+    for o in out:  # the residual mode starts closest: its heads start with small weights
+        assert (0.04 < float(o.median()) < 0.065) if mode == "residual" else \
+            (0.02 < float(o.median()) < 0.12)
+
+
+def test_depth_net_residual_starts_as_the_upsampled_coarsest_scale():
+    # the finer heads start with small corrections of the coarsest logit, upsampled
+    torch.manual_seed(0)
+    net = DepthNet("resnet18", base_width=8, coarse_to_fine="residual").eval()
+    with torch.no_grad():
+        out = net(torch.rand(1, 3, 64, 128))
+    up = torch.logit(out[3] / net.max_disparity)
+    for s in (2, 1, 0):
+        up = torch.nn.functional.interpolate(up, scale_factor=2, mode="bilinear",
+                                             align_corners=False)
+        logit = torch.logit(out[s] / net.max_disparity)
+        assert float((logit - up).abs().mean()) < 0.1 * float(up.abs().mean())
+        up = logit
+
+
+def test_depth_net_rejects_unknown_coarse_to_fine():
+    with pytest.raises(ConfigError, match="unknown coarse_to_fine 'sideways'"):
+        DepthNet(coarse_to_fine="sideways")

@@ -144,3 +144,21 @@ def test_forward_losses_treats_ids_beyond_the_class_slots_as_background():
     with torch.no_grad():
         terms, extra = forward_losses(b, depth_net, obj_net, "joint", stage_weights("joint"))
     assert len(extra["batch_index"]) == 0 and float(terms["L_p_dynamic"]) == 0.0
+
+
+def test_depth_stage_trains_on_the_drawn_frame_of_each_sample(batch):
+    # frame 0 of sample 0 and frame 2 of sample 1, against a batch whose frame t holds those
+    depth_net, _ = _nets()
+    drawn = dict(batch, depth_frame=torch.tensor([0, 2]))
+    moved = dict(batch)
+    for key in ("left", "right"):
+        x = batch[key].clone()
+        x[0, 1], x[1, 1] = batch[key][0, 0], batch[key][1, 2]
+        moved[key] = x
+    w = stage_weights("depth")
+    a, ea = forward_losses(drawn, depth_net, None, "depth", w)
+    b, eb = forward_losses(moved, depth_net, None, "depth", w)
+    assert float(a["total"]) == pytest.approx(float(b["total"]), rel=1e-6)
+    assert torch.allclose(ea["depth_t"], eb["depth_t"])
+    c, _ = forward_losses(batch, depth_net, None, "depth", w)
+    assert float(c["total"]) != pytest.approx(float(a["total"]), rel=1e-4)

@@ -43,6 +43,9 @@ def test_triplet_dataset_returns_documented_tensors(shards):
     assert s["instance_class"][: len(ref["instance_class"])].tolist() == \
         ref["instance_class"].astype(int).tolist()
     assert s["color"].tolist() == [1.0, 1.0, 1.0, 0.0] and not bool(s["flipped"])
+    assert s["depth_frame"].dtype == torch.int64
+    drawn = {int(ds[(0, seed)]["depth_frame"]) for seed in range(30)}
+    assert drawn == {0, 1, 2}  # every frame of the triplet is a depth-stage image
 
 
 def test_triplet_dataset_limits_instances(shards):
