@@ -130,3 +130,20 @@ def test_read_drive_lengths_bad_name(tmp_path):
     (tmp_path / "d.txt").write_text("a/b/c 5\n")
     with pytest.raises(CorruptFileError, match="line 1: 'a/b/c' is not a drive or sequence name"):
         read_drive_lengths(tmp_path / "d.txt")
+
+
+def test_shipped_raw_drive_lengths_plan():
+    """data/kitti_raw_drive_lengths.txt: the 61 raw drives of the depth literature (42,382 frames,
+    self-mono-sf's kitti_raw_all_imgs.txt plus each drive's last frame) and the raw row of the
+    README's sample-count table."""
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "data" / "kitti_raw_drive_lengths.txt"
+    lengths = read_drive_lengths(path)
+    assert len(lengths) == 61 and sum(map(len, lengths.values())) == 42382
+    assert sum(len(v) - 1 for v in lengths.values()) == 42321  # lines in kitti_raw_all_imgs.txt
+    c = plan_from_file(load_pipeline("raw"), path)
+    assert (c["excluded"]["sequences"], c["excluded"]["frames"]) == (29, 12223)
+    assert (c["sequences_read"], c["frames_read"], c["lost_at_ends"]) == (32, 30159, 64)
+    assert (c["triplets"], c["train"]["triplets"], c["val"]["triplets"]) == (30095, 29966, 129)
+    assert c["val"]["groups"] == 1
