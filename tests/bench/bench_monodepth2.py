@@ -1,6 +1,6 @@
 """Benchmark the monodepth2 adapter through torch's DataLoader at 192x640; print JSON.
 
-Run: ``.venv/bin/python tests/bench/bench_monodepth2.py [--frames 34] [--samples 600] [--batch 12]``
+Run: ``.venv/bin/python tests/bench/bench_monodepth2.py [--frames 34] [--samples 240] [--batch 12]``
 
 Data: the synthetic generator writes a ``raw`` drive at 192x640 and ``kitti_prep.build.build``
 turns it into shards with the raw pipeline's defaults; ``kitti-prep export --format monodepth2``
@@ -8,16 +8,19 @@ writes its split lines (both cameras). The dataset is
 :class:`kitti_prep.adapters.monodepth2.KittiPrepMonoDataset` as monodepth2's trainer creates it
 for training: frame_idxs ``[0, -1, 1, "s"]`` (three frames + stereo), 4 scales,
 ``is_train=True`` (colour jitter and flip each with probability 1/2), monodepth2's default batch
-size of 12.
+size of 12, torch's default collate (as monodepth2's ``DataLoader``).
 
-Figures:
-- ``samples_per_s``: wall clock through ``DataLoader(shuffle via a random sampler, batch,
-  num_workers=W)`` for W = 0 and 2, one long epoch (workers start once), after two warm-up
-  batches. The machine's cores are shared: the load average is printed beside it.
-- ``cpu_ms_per_sample``: CPU time of this process per item with no workers.
-- ``in_memory_samples_per_s``: the same DataLoader over items of the same keys, shapes and
-  dtypes held in memory (each item a copy): the DataLoader's own transfer ceiling for this
-  sample dict on this machine (worker -> shared memory -> main process), whatever the dataset.
+Figures (each with the load average, 1 min, before and after it: the cores are shared):
+- ``cpu_ms_per_sample``: CPU time of ``dataset[i]`` in this process (no DataLoader).
+- ``collate_ms_per_sample_in_worker``: CPU time of torch's default collate inside a DataLoader
+  worker, per item. In a worker it stacks each key of the batch into a new shared-memory tensor,
+  so every item's ~16 MB are written into freshly mapped pages (one page fault per 4 KiB).
+- ``samples_per_s``: wall clock through ``DataLoader(random sampler, batch, num_workers=W)`` for
+  W = 0 and 2, one long epoch (workers start once), after two warm-up batches.
+- ``ready_items_samples_per_s``: the same DataLoader over a dataset that returns one item already
+  made (no work at all): the ceiling of any dataset with this sample dict on this machine.
+- ``collate_bound_samples_per_s``: ``2 cores * 1000 / collate_ms_per_sample_in_worker``, what two
+  workers could reach on two idle cores if the dataset and the main process cost nothing.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ from pathlib import Path  # noqa: E402
 
 import cv2  # noqa: E402
 import torch  # noqa: E402
-from torch.utils.data import DataLoader, Dataset, RandomSampler  # noqa: E402
+from torch.utils.data import DataLoader, Dataset, RandomSampler, default_collate  # noqa: E402
 
 SIZE = (192, 640)
 FRAME_IDS = [0, -1, 1, "s"]
@@ -53,17 +56,17 @@ def throughput(ds, workers: int, samples: int, batch: int) -> float:
     return seen / (time.perf_counter() - t0)
 
 
-class InMemory(Dataset):
-    """A few adapter items kept in memory; each access returns copies (the transfer ceiling)."""
+class Ready(Dataset):
+    """One item made once and returned as is: DataLoader and collate cost only."""
 
-    def __init__(self, ds, n: int = 4):
-        self.items = [ds[i] for i in range(n)]
+    def __init__(self, ds):
+        self.item = ds[0]
 
     def __len__(self):
         return 10 ** 6
 
     def __getitem__(self, i):
-        return {k: v.clone() for k, v in self.items[i % len(self.items)].items()}
+        return self.item
 
 
 def cpu_per_sample(ds, samples: int) -> float:
@@ -75,10 +78,31 @@ def cpu_per_sample(ds, samples: int) -> float:
     return (time.process_time() - t) / samples * 1e3
 
 
+def _timed_collate(batch):
+    t = time.process_time()
+    out = default_collate(batch)
+    out["bench_collate_s"] = torch.tensor(time.process_time() - t)
+    return out
+
+
+def collate_in_worker(ds, batches: int, batch: int) -> float:
+    """CPU ms per item of torch's default collate in a DataLoader worker (shared-memory output)."""
+    loader = DataLoader(Ready(ds), batch_size=batch, num_workers=1, collate_fn=_timed_collate)
+    seconds = [float(b["bench_collate_s"]) for _, b in zip(range(batches + 1), loader)][1:]
+    return sum(seconds) / (batches * batch) * 1e3
+
+
+def measured(fn, *args):
+    """``fn(*args)`` rounded, with the 1-min load average before and after."""
+    before = os.getloadavg()[0]
+    value = fn(*args)
+    return {"value": round(value, 2), "load_average": [round(before, 2), round(os.getloadavg()[0], 2)]}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=34)
-    ap.add_argument("--samples", type=int, default=600)
+    ap.add_argument("--samples", type=int, default=240)
     ap.add_argument("--batch", type=int, default=12)
     args = ap.parse_args()
     cv2.setNumThreads(1)
@@ -89,7 +113,6 @@ def main() -> None:
     from kitti_prep.export import export
     from kitti_prep.synth import generate
 
-    load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         generate("raw", tmp / "root", sequences=1, frames=args.frames, size=SIZE)
@@ -105,18 +128,21 @@ def main() -> None:
             "frame_idxs": [str(f) for f in FRAME_IDS],
             "num_scales": 4,
             "batch_size": args.batch,
+            "cpus": os.cpu_count(),
+            "tensors_per_sample": len(item),
             "mb_per_sample": round(sum(v.numel() * v.element_size() for v in item.values()) / 1e6, 2),
-            "cpu_ms_per_sample": round(cpu_per_sample(ds, 100), 2),
-            "samples_per_s": {f"workers_{w}": round(throughput(ds, w, args.samples, args.batch), 1)
+            "cpu_ms_per_sample": measured(cpu_per_sample, ds, 100),
+            "collate_ms_per_sample_in_worker": measured(collate_in_worker, ds, 10, args.batch),
+            "samples_per_s": {f"workers_{w}": measured(throughput, ds, w, args.samples, args.batch)
                               for w in (0, 2)},
-            "in_memory_samples_per_s": {
-                f"workers_{w}": round(throughput(InMemory(ds), w, args.samples, args.batch), 1)
+            "ready_items_samples_per_s": {
+                f"workers_{w}": measured(throughput, Ready(ds), w, args.samples, args.batch)
                 for w in (0, 2)},
         }
+    result["collate_bound_samples_per_s"] = round(
+        2 * 1000 / result["collate_ms_per_sample_in_worker"]["value"], 1)
     result["target"] = {"samples_per_s_2_workers": 200,
-                        "met": result["samples_per_s"]["workers_2"] >= 200}
-    result["load_average_before_after"] = [round(load_before[0], 2), round(os.getloadavg()[0], 2)]
-    result["cpus"] = os.cpu_count()
+                        "met": result["samples_per_s"]["workers_2"]["value"] >= 200}
     print(json.dumps(result, indent=1))
 
 
