@@ -16,7 +16,9 @@ Figures (each with the load average, 1 min, before and after it: the cores are s
   worker, per item. In a worker it stacks each key of the batch into a new shared-memory tensor,
   so every item's ~16 MB are written into freshly mapped pages (one page fault per 4 KiB).
 - ``samples_per_s``: wall clock through ``DataLoader(random sampler, batch, num_workers=W)`` for
-  W = 0 and 2, one long epoch (workers start once), after two warm-up batches.
+  W = 0 and 2, one long epoch (workers start once), after two warm-up batches; beside it the CPU
+  time per item (user + system, and system alone) of the main process and of the workers
+  over the whole epoch.
 - ``ready_items_samples_per_s``: the same DataLoader over a dataset that returns one item already
   made (no work at all): the ceiling of any dataset with this sample dict on this machine.
 - ``collate_bound_samples_per_s``: ``2 cores * 1000 / collate_ms_per_sample_in_worker``, what two
@@ -31,6 +33,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import resource  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -41,19 +44,35 @@ from torch.utils.data import DataLoader, Dataset, RandomSampler, default_collate
 
 SIZE = (192, 640)
 FRAME_IDS = [0, -1, 1, "s"]
+WHO = (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)  # main process, joined workers
 
 
-def throughput(ds, workers: int, samples: int, batch: int) -> float:
+def throughput(ds, workers: int, samples: int, batch: int) -> dict:
+    """Items per second after two warm-up batches, and the CPU per item of the whole run."""
     g = torch.Generator().manual_seed(0)
     sampler = RandomSampler(ds, replacement=True, num_samples=samples + 2 * batch, generator=g)
     loader = DataLoader(ds, batch_size=batch, sampler=sampler, num_workers=workers, drop_last=True)
+    cpu0 = [_cpu_s(w) for w in WHO]
     seen, t0 = 0, None
     for j, b in enumerate(loader):
         if j == 1:
             t0 = time.perf_counter()
         elif j > 1:
             seen += b[("color", 0, 0)].shape[0]
-    return seen / (time.perf_counter() - t0)
+    rate = seen / (time.perf_counter() - t0)
+    del loader, b  # the workers are joined once the epoch ends: their CPU time is then counted
+    n = samples + 2 * batch
+    (main, main_sys), (workers, workers_sys) = (
+        [(b - a) / n * 1e3 for a, b in zip(c, _cpu_s(w))] for w, c in zip(WHO, cpu0))
+    return {"samples_per_s": rate, "main_cpu_ms_per_item": main, "main_sys_ms_per_item": main_sys,
+            "workers_cpu_ms_per_item": workers, "workers_sys_ms_per_item": workers_sys}
+
+
+
+def _cpu_s(who) -> tuple[float, float]:
+    """(user + system, system) CPU seconds so far of this process or of its joined children."""
+    r = resource.getrusage(who)
+    return r.ru_utime + r.ru_stime, r.ru_stime
 
 
 class Ready(Dataset):
@@ -92,11 +111,14 @@ def collate_in_worker(ds, batches: int, batch: int) -> float:
     return sum(seconds) / (batches * batch) * 1e3
 
 
-def measured(fn, *args):
-    """``fn(*args)`` rounded, with the 1-min load average before and after."""
+def measured(fn, *args) -> dict:
+    """``fn(*args)`` (a number or a dict of numbers), rounded, with the 1-min load average before
+    and after."""
     before = os.getloadavg()[0]
     value = fn(*args)
-    return {"value": round(value, 2), "load_average": [round(before, 2), round(os.getloadavg()[0], 2)]}
+    value = value if isinstance(value, dict) else {"value": value}
+    value = {k: round(v, 2) for k, v in value.items()}
+    return {**value, "load_average": [round(before, 2), round(os.getloadavg()[0], 2)]}
 
 
 def main() -> None:
@@ -142,7 +164,7 @@ def main() -> None:
     result["collate_bound_samples_per_s"] = round(
         2 * 1000 / result["collate_ms_per_sample_in_worker"]["value"], 1)
     result["target"] = {"samples_per_s_2_workers": 200,
-                        "met": result["samples_per_s"]["workers_2"]["value"] >= 200}
+                        "met": result["samples_per_s"]["workers_2"]["samples_per_s"] >= 200}
     print(json.dumps(result, indent=1))
 
 
