@@ -68,7 +68,6 @@ def throughput(ds, workers: int, samples: int, batch: int) -> dict:
             "workers_cpu_ms_per_item": workers, "workers_sys_ms_per_item": workers_sys}
 
 
-
 def _cpu_s(who) -> tuple[float, float]:
     """(user + system, system) CPU seconds so far of this process or of its joined children."""
     r = resource.getrusage(who)
