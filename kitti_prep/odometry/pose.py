@@ -286,56 +286,22 @@ def refine_pose_ba(cam: Camera, R: np.ndarray, t: np.ndarray, prev: np.ndarray, 
     Returns:
         A :class:`BAResult`.
     """
-    n = len(prev)
     with_offset = offset_var is not None
     k = 7 if with_offset else 6
     c = 0.0
     X = triangulate(cam, prev[:, :2], prev[:, 2])
-    I3 = np.eye(3)
-    w0 = np.ones(n) if weights is None else np.asarray(weights, np.float64)
+    w0 = np.ones(len(prev)) if weights is None else np.asarray(weights, np.float64)
     w0 = w0 / max(float(w0.mean()), 1e-12)
     shift = np.array([0.0, 0.0, 1.0, 0.0])
     S = np.eye(k)
     for _ in range(iterations):
-        r0, J0, _ = stereo_residuals(cam, I3, np.zeros(3), X, prev - c * shift)
-        r1, J1, _ = stereo_residuals(cam, R, t, X, cur - c * shift)
-        w = w0
-        if huber is not None:
-            e = np.sqrt(np.sum(r0 ** 2, 1) + np.sum(r1 ** 2, 1))
-            w = w0 * np.minimum(1.0, huber / np.maximum(e, 1e-12))
-        sw4 = np.repeat(np.sqrt(w), 4)[:, None]
-        # whitened (weighted) rows, stacked as (4N, k): global parameters (motion [, offset])
-        G1 = np.zeros((4 * n, k))
-        G1[:, :6] = J1.reshape(-1, 6)
+        system = _ba_normal_equations(cam, R, t, X, prev - c * shift, cur - c * shift, w0,
+                                      huber, k)
         if with_offset:
-            G1[2::4, 6] = 1.0
-        G1 *= sw4
-        JX0 = J0[..., 3:].reshape(-1, 3) * sw4            # d r0 / d X (identity motion)
-        JX1 = (J1[..., 3:].reshape(-1, 3) @ R) * sw4      # d r1 / d X
-        r0w = r0.reshape(-1) * sw4[:, 0]
-        r1w = r1.reshape(-1) * sw4[:, 0]
-        Htt = G1.T @ G1
-        gT = G1.T @ r1w
-        G1n, JX0n, JX1n = G1.reshape(n, 4, k), JX0.reshape(n, 4, 3), JX1.reshape(n, 4, 3)
-        Htx = np.matmul(G1n.transpose(0, 2, 1), JX1n)                       # (n, k, 3)
-        if with_offset:  # the previous frame's right columns depend on the offset too
-            g0 = sw4[2::4, 0]
-            Htt[6, 6] += float(np.sum(g0 ** 2)) + sigma_px ** 2 / offset_var
-            gT[6] += float(np.sum(g0 * r0w[2::4])) + sigma_px ** 2 / offset_var * c
-            Htx[:, 6, :] += g0[:, None] * JX0n[:, 2, :]
-        Hxx = (np.matmul(JX0n.transpose(0, 2, 1), JX0n) + np.matmul(JX1n.transpose(0, 2, 1), JX1n)
-               + 1e-9 * I3)
-        gX = (np.matmul(JX0n.transpose(0, 2, 1), r0w.reshape(n, 4, 1))
-              + np.matmul(JX1n.transpose(0, 2, 1), r1w.reshape(n, 4, 1)))[..., 0]   # (n, 3)
-        Hxx_inv = np.linalg.inv(Hxx)
-        A = np.matmul(Htx, Hxx_inv)                                            # (n, k, 3)
-        S = Htt - np.tensordot(A, Htx, axes=([0, 2], [0, 2])) + 1e-9 * np.eye(k)
-        b = gT - np.tensordot(A, gX, axes=([0, 2], [0, 1]))
-        try:
-            dG = -np.linalg.solve(S, b)
-        except np.linalg.LinAlgError:
+            _add_offset_terms(system, c, offset_var, sigma_px)
+        S, dG, dX = _ba_schur_solve(system)
+        if dG is None:
             break
-        dX = -np.matmul(Hxx_inv, (gX + np.matmul(Htx.transpose(0, 2, 1), dG))[..., None])[..., 0]
         R, t = _apply_update(R, t, dG[:6])
         X = X + dX
         if with_offset:
@@ -349,3 +315,89 @@ def refine_pose_ba(cam: Camera, R: np.ndarray, t: np.ndarray, prev: np.ndarray, 
         except np.linalg.LinAlgError:
             var = float(offset_var)
     return BAResult(R=R, t=t, X=X, offset=c, offset_var=var)
+
+
+@dataclass
+class _BASystem:
+    """The whitened normal equations of one bundle-adjustment step.
+
+    Attributes:
+        Htt, gT: global block (k, k) and gradient (k,) (motion [, right-image offset]).
+        Htx: global-point blocks (n, k, 3); Hxx, gX: point blocks (n, 3, 3), gradients (n, 3).
+        g0, r0w, JX0n: the previous frame's weights of its right columns (n,), weighted
+            residuals (4n,) and point Jacobians (n, 4, 3), for the offset terms.
+    """
+
+    Htt: np.ndarray
+    gT: np.ndarray
+    Htx: np.ndarray
+    Hxx: np.ndarray
+    gX: np.ndarray
+    g0: np.ndarray
+    r0w: np.ndarray
+    JX0n: np.ndarray
+
+
+def _ba_normal_equations(cam: Camera, R: np.ndarray, t: np.ndarray, X: np.ndarray,
+                         prev: np.ndarray, cur: np.ndarray, w0: np.ndarray,
+                         huber: float | None, k: int) -> _BASystem:
+    """Whitened normal equations of :func:`refine_pose_ba` at (R, t, X) for observations
+    ``prev``/``cur`` (already corrected by the offset); ``k`` = 7 keeps a column for the offset."""
+    n = len(prev)
+    I3 = np.eye(3)
+    r0, J0, _ = stereo_residuals(cam, I3, np.zeros(3), X, prev)
+    r1, J1, _ = stereo_residuals(cam, R, t, X, cur)
+    w = w0
+    if huber is not None:
+        e = np.sqrt(np.sum(r0 ** 2, 1) + np.sum(r1 ** 2, 1))
+        w = w0 * np.minimum(1.0, huber / np.maximum(e, 1e-12))
+    sw4 = np.repeat(np.sqrt(w), 4)[:, None]
+    # whitened (weighted) rows, stacked as (4N, k): global parameters (motion [, offset])
+    G1 = np.zeros((4 * n, k))
+    G1[:, :6] = J1.reshape(-1, 6)
+    if k == 7:
+        G1[2::4, 6] = 1.0
+    G1 *= sw4
+    JX0 = J0[..., 3:].reshape(-1, 3) * sw4            # d r0 / d X (identity motion)
+    JX1 = (J1[..., 3:].reshape(-1, 3) @ R) * sw4      # d r1 / d X
+    r0w = r0.reshape(-1) * sw4[:, 0]
+    r1w = r1.reshape(-1) * sw4[:, 0]
+    Htt = G1.T @ G1
+    gT = G1.T @ r1w
+    G1n, JX0n, JX1n = G1.reshape(n, 4, k), JX0.reshape(n, 4, 3), JX1.reshape(n, 4, 3)
+    Htx = np.matmul(G1n.transpose(0, 2, 1), JX1n)                       # (n, k, 3)
+    Hxx = (np.matmul(JX0n.transpose(0, 2, 1), JX0n) + np.matmul(JX1n.transpose(0, 2, 1), JX1n)
+           + 1e-9 * I3)
+    gX = (np.matmul(JX0n.transpose(0, 2, 1), r0w.reshape(n, 4, 1))
+          + np.matmul(JX1n.transpose(0, 2, 1), r1w.reshape(n, 4, 1)))[..., 0]   # (n, 3)
+    return _BASystem(Htt, gT, Htx, Hxx, gX, g0=sw4[2::4, 0], r0w=r0w, JX0n=JX0n)
+
+
+def _add_offset_terms(system: _BASystem, c: float, offset_var: float, sigma_px: float) -> None:
+    """Add the previous frame's right columns (they depend on the offset too) and the offset's
+    prior to the offset row of ``system``, in place."""
+    g0 = system.g0
+    system.Htt[6, 6] += float(np.sum(g0 ** 2)) + sigma_px ** 2 / offset_var
+    system.gT[6] += float(np.sum(g0 * system.r0w[2::4])) + sigma_px ** 2 / offset_var * c
+    system.Htx[:, 6, :] += g0[:, None] * system.JX0n[:, 2, :]
+
+
+def _ba_schur_solve(system: _BASystem):
+    """Eliminate the points (Schur complement) and solve for the global and point updates.
+
+    Returns:
+        ``(S, dG, dX)``: the reduced system (k, k), the global update (k,) and the point
+        updates (n, 3); ``dG`` and ``dX`` are None when ``S`` is singular.
+    """
+    Htt, gT, Htx, gX = system.Htt, system.gT, system.Htx, system.gX
+    k = Htt.shape[0]
+    Hxx_inv = np.linalg.inv(system.Hxx)
+    A = np.matmul(Htx, Hxx_inv)                                            # (n, k, 3)
+    S = Htt - np.tensordot(A, Htx, axes=([0, 2], [0, 2])) + 1e-9 * np.eye(k)
+    b = gT - np.tensordot(A, gX, axes=([0, 2], [0, 1]))
+    try:
+        dG = -np.linalg.solve(S, b)
+    except np.linalg.LinAlgError:
+        return S, None, None
+    dX = -np.matmul(Hxx_inv, (gX + np.matmul(Htx.transpose(0, 2, 1), dG))[..., None])[..., 0]
+    return S, dG, dX
