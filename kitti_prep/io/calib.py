@@ -128,7 +128,20 @@ def _archive_hint(path: str | os.PathLike) -> str:
     return "check the calibration file"
 
 
-def _matrix(calib: dict, key: str, path, role: str, shape=(3, 4)) -> np.ndarray:
+def calib_matrix(calib: dict, key: str, path, role: str, shape=(3, 4)) -> np.ndarray:
+    """The matrix ``key`` of a parsed calibration file, reshaped to ``shape``.
+
+    Args:
+        calib: :func:`read_calib_file`'s result for ``path``.
+        key: the line's name (``P_rect_02``, ``P0``, ``R``, ...).
+        path: the file, for messages.
+        role: what the matrix is needed for (``"left camera"``), for messages.
+        shape: the expected shape; its element count must match.
+
+    Raises:
+        CalibrationError: the line is missing, holds text, or has the wrong number of values
+            (the message names the file and the archive to re-extract).
+    """
     if key not in calib:
         text = read_calib_file(path, keep_text=True).get(key)
         if isinstance(text, str):  # the line is there, but its values do not parse
@@ -270,9 +283,9 @@ def raw_stereo_calib(
     """
     left, right = _check_cams(cams, range(4))
     calib = read_calib_file(cam_to_cam_path)
-    P_left = _matrix(calib, f"P_rect_{left:02d}", cam_to_cam_path, "left camera")
-    P_right = _matrix(calib, f"P_rect_{right:02d}", cam_to_cam_path, "right camera")
-    S = _matrix(calib, f"S_rect_{left:02d}", cam_to_cam_path, "image size", shape=(1, 2)).ravel()
+    P_left = calib_matrix(calib, f"P_rect_{left:02d}", cam_to_cam_path, "left camera")
+    P_right = calib_matrix(calib, f"P_rect_{right:02d}", cam_to_cam_path, "right camera")
+    S = calib_matrix(calib, f"S_rect_{left:02d}", cam_to_cam_path, "image size", shape=(1, 2)).ravel()
     if not (S > 0).all() or not (S == np.round(S)).all():
         raise CalibrationError(
             f"calibration file {cam_to_cam_path}: S_rect_{left:02d} must be two positive integers "
@@ -308,8 +321,8 @@ def odometry_stereo_calib(
     """
     left, right = _check_cams(cams, range(4))
     calib = read_calib_file(calib_txt_path)
-    P_left = _matrix(calib, f"P{left}", calib_txt_path, "left camera")
-    P_right = _matrix(calib, f"P{right}", calib_txt_path, "right camera")
+    P_left = calib_matrix(calib, f"P{left}", calib_txt_path, "left camera")
+    P_right = calib_matrix(calib, f"P{right}", calib_txt_path, "right camera")
     if size is None:
         folder = Path(calib_txt_path).parent / f"image_{left}"
         first = min(folder.glob("*.png"), default=None) if folder.is_dir() else None

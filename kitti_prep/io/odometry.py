@@ -42,7 +42,7 @@ from kitti_prep.io._layout import (
     select,
     stereo_frames,
 )
-from kitti_prep.io.calib import _matrix, camera_translation, odometry_stereo_calib, read_calib_file
+from kitti_prep.io.calib import calib_matrix, camera_translation, odometry_stereo_calib, read_calib_file
 from kitti_prep.io.images import png_size
 from kitti_prep.io.poses import read_poses, read_times
 from kitti_prep.sample import FrameSpec, SequenceSpec
@@ -135,7 +135,7 @@ def _camera_poses(poses_path: Path, calib_path: Path, left_cam: int, needed: int
         return poses
     calib = read_calib_file(calib_path)
     T_cam_cam0 = np.eye(4)
-    P_left = _matrix(calib, f"P{left_cam}", calib_path, "left camera")
+    P_left = calib_matrix(calib, f"P{left_cam}", calib_path, "left camera")
     T_cam_cam0[:3, 3] = camera_translation(P_left)
     return T_cam_cam0 @ poses @ np.linalg.inv(T_cam_cam0)
 

@@ -50,7 +50,7 @@ from kitti_prep.io._layout import (
     stereo_frames,
 )
 from kitti_prep.io._text import read_text_lines
-from kitti_prep.io.calib import _matrix, camera_translation, raw_stereo_calib, read_calib_file
+from kitti_prep.io.calib import calib_matrix, camera_translation, raw_stereo_calib, read_calib_file
 from kitti_prep.io.poses import read_timestamps
 from kitti_prep.sample import FrameSpec, SequenceSpec
 
@@ -174,8 +174,8 @@ def _oxts_file_ok(path: Path) -> bool:
 def _rigid(path: Path) -> np.ndarray:
     calib = read_calib_file(path)
     T = np.eye(4)
-    T[:3, :3] = _matrix(calib, "R", path, "rigid transform", shape=(3, 3))
-    T[:3, 3] = _matrix(calib, "T", path, "rigid transform", shape=(1, 3)).ravel()
+    T[:3, :3] = calib_matrix(calib, "R", path, "rigid transform", shape=(3, 3))
+    T[:3, 3] = calib_matrix(calib, "T", path, "rigid transform", shape=(1, 3)).ravel()
     return T
 
 
@@ -183,9 +183,9 @@ def _T_cam2_imu(date_dir: Path) -> np.ndarray:
     cam_path = date_dir / "calib_cam_to_cam.txt"
     cam = read_calib_file(cam_path)
     R_rect = np.eye(4)
-    R_rect[:3, :3] = _matrix(cam, "R_rect_00", cam_path, "poses", shape=(3, 3))
+    R_rect[:3, :3] = calib_matrix(cam, "R_rect_00", cam_path, "poses", shape=(3, 3))
     T_cam2_cam0rect = np.eye(4)
-    T_cam2_cam0rect[:3, 3] = camera_translation(_matrix(cam, "P_rect_02", cam_path, "left camera"))
+    T_cam2_cam0rect[:3, 3] = camera_translation(calib_matrix(cam, "P_rect_02", cam_path, "left camera"))
     T_cam0unrect_velo = _rigid(date_dir / "calib_velo_to_cam.txt")
     T_velo_imu = _rigid(date_dir / "calib_imu_to_velo.txt")
     return T_cam2_cam0rect @ R_rect @ T_cam0unrect_velo @ T_velo_imu
