@@ -36,9 +36,20 @@ def _raw_bytes(ds) -> int:
     return int(ds.size) * ds.dtype.itemsize
 
 
+_FILTER_NAMES = {1: "gzip", 2: "shuffle", 3: "fletcher32", 4: "szip", 6: "scaleoffset", 32000: "lzf"}
+"""HDF5 filter ids by the names h5py gives them; other (plugin) filters go by their id."""
+
+
+def _filter_names(ds) -> list[str]:
+    """Names of a dataset's HDF5 filters, in pipeline order (from its creation property list)."""
+    plist = ds.id.get_create_plist()
+    return [_FILTER_NAMES.get(code, str(code))
+            for code in (plist.get_filter(i)[0] for i in range(plist.get_nfilters()))]
+
+
 def _codec(ds) -> str:
     if ds.compression is None:
-        plugin = [k for k in ds._filters if k not in ("shuffle", "fletcher32")]
+        plugin = [k for k in _filter_names(ds) if k not in ("shuffle", "fletcher32")]
         return plugin[0] if plugin else "none"
     return ds.compression if ds.compression_opts is None else f"{ds.compression}-{ds.compression_opts}"
 
@@ -77,14 +88,7 @@ def summarize(folder: str | os.PathLike) -> dict:
                              "`kitti-prep verify` for every problem")
         disk += path.stat().st_size
         with open_shard(path) as f:
-            for name in _datasets(f):
-                ds = f[name]
-                raw += _raw_bytes(ds)
-                rec = fields.setdefault(name, {"name": name, "shape": [0, *ds.shape[1:]],
-                                               "dtype": str(ds.dtype) if ds.dtype.kind != "O" else "str",
-                                               "codec": _codec(ds)})
-                rec["shape"][0] += ds.shape[0]
-                rec["shape"][1:] = [max(a, b) for a, b in zip(rec["shape"][1:], ds.shape[1:])]
+            raw += _add_fields(f, fields)
             codec, level = str(f.attrs.get("compression", "?")), int(f.attrs.get("compression_opts", -1))
             codecs.add(codec if level < 0 else f"{codec}-{level}")
             for key in f["triplets/key"].asstr()[:]:
@@ -100,8 +104,6 @@ def summarize(folder: str | os.PathLike) -> dict:
     counts = np.concatenate(per_sample_instances) if per_sample_instances else np.zeros(0, int)
     quality = (egomotion_quality(*(np.concatenate(vo[k]) for k in ("inliers", "rmse", "ok")))
                if vo["ok"] else egomotion_quality([], [], []))
-    inst_info = manifest.info.get("instances", {}) if isinstance(manifest.info, dict) else {}
-    dropped = inst_info.get("dropped", inst_info) if isinstance(inst_info, dict) else {}
     return {
         "folder": str(folder),
         "split": manifest.split,
@@ -119,12 +121,7 @@ def summarize(folder: str | os.PathLike) -> dict:
         "compression_ratio": raw / disk if disk else None,
         "egomotion": {"source": manifest.egomotion_source, **quality,
                       **_vs_gt(manifest.info.get("egomotion_vs_gt"))},
-        "instances": {
-            "per_sample_mean": float(counts.mean()) if counts.size else None,
-            "per_sample_max": int(counts.max()) if counts.size else None,
-            "samples_with_instances": int((counts > 0).sum()),
-            "dropped": {k: v for k, v in sorted(dropped.items()) if isinstance(v, (int, float))},
-        },
+        "instances": _instances_summary(counts, manifest),
         "counts": manifest.info.get("counts") if isinstance(manifest.info, dict) else None,
         "pairs": (manifest.info.get("flow2015_tracking") if isinstance(manifest.info, dict)
                   else None),
@@ -134,6 +131,33 @@ def summarize(folder: str | os.PathLike) -> dict:
             "frame_reasons": _reason_counts(manifest.skipped_frames),
             "triplet_reasons": _reason_counts(manifest.skipped_triplets),
         },
+    }
+
+
+def _add_fields(f, fields: dict[str, dict]) -> int:
+    """Add one open shard's datasets to ``fields`` (name, total shape, dtype, codec); return
+    their uncompressed size in bytes."""
+    raw = 0
+    for name in _datasets(f):
+        ds = f[name]
+        raw += _raw_bytes(ds)
+        rec = fields.setdefault(name, {"name": name, "shape": [0, *ds.shape[1:]],
+                                       "dtype": str(ds.dtype) if ds.dtype.kind != "O" else "str",
+                                       "codec": _codec(ds)})
+        rec["shape"][0] += ds.shape[0]
+        rec["shape"][1:] = [max(a, b) for a, b in zip(rec["shape"][1:], ds.shape[1:])]
+    return raw
+
+
+def _instances_summary(counts: np.ndarray, manifest: Manifest) -> dict:
+    """Instances per sample (``counts``) and the manifest's drop counts per rule."""
+    inst_info = manifest.info.get("instances", {}) if isinstance(manifest.info, dict) else {}
+    dropped = inst_info.get("dropped", inst_info) if isinstance(inst_info, dict) else {}
+    return {
+        "per_sample_mean": float(counts.mean()) if counts.size else None,
+        "per_sample_max": int(counts.max()) if counts.size else None,
+        "samples_with_instances": int((counts > 0).sum()),
+        "dropped": {k: v for k, v in sorted(dropped.items()) if isinstance(v, (int, float))},
     }
 
 
