@@ -14,10 +14,9 @@ from kitti_prep.shards.manifest import (
     Manifest,
     ShardEntry,
     egomotion_quality,
-    folder_egomotion_quality,
     merge,
 )
-from kitti_prep.shards.reader import ShardDataset, open_shard, read_sample
+from kitti_prep.shards.reader import ShardDataset, folder_egomotion_quality, open_shard, read_sample
 from kitti_prep.shards.schema import COMPRESSIONS, DEFAULT_COMPRESSION, IMAGE_SIZE
 from kitti_prep.shards.verify import Problem, VerifyReport, verify
 from kitti_prep.shards.writer import ShardInfo, ShardWriter

@@ -31,7 +31,7 @@ def fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
-_LEAKED: list = []
+LEAKED_FILES: list = []
 """HDF5 files of this process whose write failed. HDF5 cannot close such a file (h5py#914: it
 segfaults), so they are kept referenced and never closed; see :func:`poisoned`."""
 
@@ -39,10 +39,10 @@ segfaults), so they are kept referenced and never closed; see :func:`poisoned`."
 def poisoned() -> bool:
     """True once an HDF5 write of this process failed (e.g. a full disk): the process must then
     end with ``os._exit`` instead of a normal interpreter shutdown (the CLI does)."""
-    return bool(_LEAKED)
+    return bool(LEAKED_FILES)
 
 
-def _is_write_failure(exc: BaseException | None) -> bool:
+def is_write_failure(exc: BaseException | None) -> bool:
     """An HDF5 write that failed at the file level (full disk, I/O error), after which HDF5
     cannot close the file; other errors (bad input, bugs) leave it closable."""
     import errno

@@ -202,7 +202,7 @@ class Manifest:
             raise ShardError(f"{where} is malformed ({type(exc).__name__}: {exc}); rebuild the folder") from exc
 
     def write(self, path: str | os.PathLike, timings: bool = True) -> Path:
-        """Write atomically: ``<path>.tmp``, fsync, ``os.replace``. Returns the path."""
+        """Write atomically: ``<path>.<pid>-<hex>.tmp``, fsync, ``os.replace``. Returns the path."""
         path = Path(path)
         tmp = path.with_name(f"{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
         text = self.to_json(timings)
@@ -372,23 +372,3 @@ def egomotion_quality(vo_inliers, vo_rmse, vo_ok) -> dict:
         "inliers_median": float(np.median(inl)) if inl.size else None,
         "rmse_median": float(np.median(rmse)) if rmse.size else None,
     }
-
-
-def folder_egomotion_quality(folder: str | os.PathLike, files: Iterable[str]) -> dict:
-    """Exact :func:`egomotion_quality` over the ``triplets/vo_*`` datasets of shard files.
-
-    Reads only the small (N, 2) datasets, one file at a time.
-    """
-    import numpy as np
-
-    from kitti_prep.shards.reader import open_shard
-
-    inl, rmse, ok = [], [], []
-    for name in files:
-        with open_shard(Path(folder) / name) as f:
-            inl.append(f["triplets/vo_inliers"][:])
-            rmse.append(f["triplets/vo_rmse"][:])
-            ok.append(f["triplets/vo_ok"][:])
-    if not ok:
-        return egomotion_quality([], [], [])
-    return egomotion_quality(np.concatenate(inl), np.concatenate(rmse), np.concatenate(ok))

@@ -30,12 +30,13 @@ from __future__ import annotations
 
 import os
 from collections import OrderedDict
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 
 from kitti_prep.errors import ConfigError, ShardError
-from kitti_prep.shards.manifest import Manifest
+from kitti_prep.shards.manifest import Manifest, egomotion_quality
 from kitti_prep.shards.schema import check_schema_version, ensure_codec
 
 SUBSETS = (None, "train", "val")
@@ -331,3 +332,19 @@ class ShardDataset:
     def __iter__(self):
         for i in range(len(self)):
             yield self[i]
+
+
+def folder_egomotion_quality(folder: str | os.PathLike, files: Iterable[str]) -> dict:
+    """Exact :func:`egomotion_quality` over the ``triplets/vo_*`` datasets of shard files.
+
+    Reads only the small (N, 2) datasets, one file at a time.
+    """
+    inl, rmse, ok = [], [], []
+    for name in files:
+        with open_shard(Path(folder) / name) as f:
+            inl.append(f["triplets/vo_inliers"][:])
+            rmse.append(f["triplets/vo_rmse"][:])
+            ok.append(f["triplets/vo_ok"][:])
+    if not ok:
+        return egomotion_quality([], [], [])
+    return egomotion_quality(np.concatenate(inl), np.concatenate(rmse), np.concatenate(ok))

@@ -8,8 +8,9 @@ Usage::
             w.add(triplet)
     info = w.info          # ShardInfo: file, n_frames, n_triplets, sequences, sha256
 
-The file is written as ``<name>.tmp`` beside the target, fsynced and renamed onto ``<name>`` only
-when the ``with`` block ends without an exception; otherwise the temporary file is removed and
+The file is written as ``<name>.<pid>-<hex>.tmp`` beside the target (the writing process's id
+and 8 random hex digits, so that two writers of one shard never share a temporary), fsynced and
+renamed onto ``<name>`` only when the ``with`` block ends without an exception; otherwise the temporary file is removed and
 nothing is left behind. Rows are appended one at a time to resizable datasets, so memory does not
 grow with the shard. The same input gives a byte-identical file: no wall-clock time is written
 (``created`` comes from the caller) and object time stamps are off.
@@ -31,7 +32,7 @@ from kitti_prep.errors import ConfigError, ShapeError, ShardError
 from kitti_prep.sample import Frame, Triplet
 from kitti_prep.shards import schema
 from kitti_prep.shards.digests import write_digests
-from kitti_prep.shards.files import _LEAKED, _is_write_failure, fsync_dir, sha256_file
+from kitti_prep.shards.files import LEAKED_FILES, fsync_dir, is_write_failure, sha256_file
 from kitti_prep.shards.gt import check_gt
 from kitti_prep.shards.schema import IMAGE_SIZE, SMALL_CHUNK, STR_DTYPE
 
@@ -167,7 +168,7 @@ class ShardWriter:
         if exc_type is None:
             self.close()
         else:
-            self.abort(failed=_is_write_failure(exc))
+            self.abort(failed=is_write_failure(exc))
 
     @property
     def n_frames(self) -> int:
@@ -460,7 +461,7 @@ class ShardWriter:
     # -- finishing -------------------------------------------------------------------------
 
     def close(self) -> ShardInfo:
-        """Finish the shard: flush, fsync, rename ``<name>.tmp`` to ``<name>``.
+        """Finish the shard: flush, fsync, rename ``<name>.<pid>-<hex>.tmp`` to ``<name>``.
 
         Returns:
             The :class:`ShardInfo` of the final file (also kept as ``self.info``).
@@ -483,7 +484,7 @@ class ShardWriter:
             os.replace(self.tmp_path, self.path)
             fsync_dir(self.path.parent)
         except BaseException as exc:
-            self.abort(failed=_is_write_failure(exc))
+            self.abort(failed=is_write_failure(exc))
             raise
         self._closed = True
         self.info = ShardInfo(
@@ -507,7 +508,7 @@ class ShardWriter:
         """
         self._closed = True
         if failed and self._file is not None:
-            _LEAKED.append(self._file)
+            LEAKED_FILES.append(self._file)
             self._file = None
         if self._file is not None:
             try:
