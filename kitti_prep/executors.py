@@ -1,22 +1,22 @@
-"""Where build tasks run: this process, a local process pool, or a Dask cluster.
+"""Where tasks run: this process, a local process pool, or a Dask cluster.
 
-Every choice is a ``concurrent.futures.Executor`` (or None for in-process), so the build has one
+Every choice is a ``concurrent.futures.Executor`` (or None for in-process), so a caller has one
 code path: Dask's ``Client.get_executor()`` is such an executor. :func:`run_tasks` is the same
-for all of them:
+for all of them. It knows nothing of what a task does: it calls the function it is given,
+``run(task, warn=..., on_frame=...)``, on picklable tasks that have an ``index`` (unique), a
+``n_frames`` (progress) and a ``label`` (messages), and it asks the caller's hooks whether a task
+may start (``admit``) and to clear what a killed attempt left (``discard``):
 
-- each task runs through :func:`run_task_safely` (the build's ``run_task`` plus a clear error for
-  a full, read-only or forbidden output folder);
 - a task that fails for a reason that may pass (a worker process killed, a lost Dask worker, an
   unexpected exception) is tried again, up to ``retries`` more times; a :class:`KittiPrepError`
   (bad data, bad config, no space) is deterministic and fails the build at once;
 - a broken local pool (a worker died) is replaced and the unfinished tasks resubmitted;
-- before a task is submitted, the output folder must have room for it and for the tasks still
-  running (:mod:`kitti_prep.output_folder`): HDF5 cannot recover from a write that fails half
-  way, so a full disk is caught before a shard is started wherever possible.
+- before a task is submitted, ``admit(task, running)`` may refuse it by raising (the build
+  checks that its output folder has room for it and for the tasks still running).
 
-A finished task's shard is renamed into place atomically by its writer and a task whose shard
-and partial manifest already exist is skipped by ``run_task``, so a retried or resubmitted task
-never leaves two copies behind and never writes a finished shard again.
+The build (:mod:`kitti_prep.builder`) passes :func:`kitti_prep.tasks.run_task`, whose shard is
+renamed into place atomically and which skips a task whose outputs already exist, so a retried
+or resubmitted task never leaves two copies behind and never writes a finished shard again.
 
 Fault hook (tests only): with ``KITTI_PREP_FAULT_KILL_WORKER="N:MARKER"`` in the environment,
 the first task to reach its N-th decoded frame while the file MARKER does not exist yet creates
@@ -33,23 +33,28 @@ import os
 import re
 import signal
 import sys
+import weakref
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor
 from concurrent.futures.process import BrokenProcessPool
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
 from kitti_prep.errors import ConfigError, KittiPrepError, TaskError
-from kitti_prep.output_folder import (check_free_space, estimate_task_bytes, file_size,
-                                      measured_bytes_per_frame, output_error, temporaries)
 
-__all__ = ["FAULT_ENV", "make_executor", "output_error", "run_task_safely", "run_tasks"]
+__all__ = ["FAULT_ENV", "make_executor", "run_task_safely", "run_tasks"]
 
 FAULT_ENV = "KITTI_PREP_FAULT_KILL_WORKER"
 """Environment variable of the worker-kill fault hook (``"N:MARKER"``, see the module doc)."""
 
 SCHEDULER_TIMEOUT = "10s"
 """How long to wait for a Dask scheduler given by ``--scheduler``."""
+
+_DASK_CLIENTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+"""The Dask client behind each executor that :func:`make_executor` yielded (for its size)."""
+
+Run = Callable[..., Any]
+"""A task function: ``run(task, warn=None, on_frame=None) -> result`` (picklable, module level)."""
 
 
 # ------------------------------------------------------------------------------ errors
@@ -91,23 +96,20 @@ def _fault_hook() -> Callable[[], None] | None:
     return on_frame
 
 
-def run_task_safely(task: Any, attempt: int = 0, warn: Callable[[str], None] | None = None,
+def run_task_safely(run: Run, task: Any, attempt: int = 0,
+                    warn: Callable[[str], None] | None = None,
                     on_frame: Callable[[], None] | None = None) -> Any:
-    """Run :func:`kitti_prep.build.run_task` with a clear error for an unwritable output.
+    """Call ``run(task, warn=warn, on_frame=on_frame)`` with the fault hook in front (module doc).
 
     Args:
-        task: a :class:`kitti_prep.build.BuildTask`.
+        run: the task function.
+        task: its task.
         attempt: the try number (part of the call, so that Dask gives each try its own key).
-        warn, on_frame: passed on to ``run_task``.
+        warn, on_frame: passed on to ``run``.
 
     Returns:
-        The task's :class:`kitti_prep.build.TaskResult`.
-
-    Raises:
-        ShardError: the output folder is full, read-only or forbidden (one line naming it).
+        What ``run`` returns.
     """
-    from kitti_prep.build import run_task
-
     del attempt
     hook = _fault_hook()
     if hook is not None:
@@ -118,13 +120,7 @@ def run_task_safely(task: Any, attempt: int = 0, warn: Callable[[str], None] | N
             if user is not None:
                 user()
 
-    try:
-        return run_task(task, warn=warn, on_frame=on_frame)
-    except (OSError, RuntimeError) as exc:
-        error = output_error(task.out, exc)
-        if error is None:
-            raise
-        raise error from None
+    return run(task, warn=warn, on_frame=on_frame)
 
 
 def _worker_init() -> None:
@@ -192,7 +188,9 @@ def make_executor(kind: str = "local", workers: int = 1,
                                dashboard_address=None, silence_logs=40)
         client = Client(cluster)
     try:
-        yield client.get_executor(pure=False)
+        executor = client.get_executor(pure=False)
+        _DASK_CLIENTS[executor] = client
+        yield executor
     finally:
         client.close()
         if cluster is not None:
@@ -200,8 +198,9 @@ def make_executor(kind: str = "local", workers: int = 1,
 
 
 def _slots(executor: Executor | None, workers: int) -> int:
-    """How many tasks run at once: a Dask client's thread count, else ``workers``."""
-    client = getattr(executor, "_client", None)
+    """How many tasks run at once: the thread count of the Dask client behind an executor of
+    :func:`make_executor`, else ``workers``."""
+    client = _DASK_CLIENTS.get(executor) if executor is not None else None
     if client is not None:
         try:
             return max(1, sum(client.nthreads().values()))
@@ -247,79 +246,89 @@ class _Progress:
 
 
 def _fail(task: Any, tries: int, exc: BaseException) -> TaskError:
-    return TaskError(f"task {task.index} ({task.shard_name} in {task.out}) failed after {tries} "
+    return TaskError(f"task {task.index} ({task.label}) failed after {tries} "
                      f"tr{'y' if tries == 1 else 'ies'}: {_describe(exc)}; run the same command "
                      "again to resume (add --retries N to try failed tasks again)")
 
 
-def _warn_skips(result: Any, warn: Callable[[str], None] | None) -> None:
-    if warn and not result.reused:
-        for item in result.partial["skipped"]["frames"]:
-            warn(f"skipped frame {item['key']}: {item['reason']}")
+@dataclass
+class _Hooks:
+    """The caller's say in :func:`run_tasks` (see there)."""
+
+    warn: Callable[[str], None] | None = None
+    admit: Callable[[Any, list], None] | None = None
+    discard: Callable[[Any], None] | None = None
+    on_remote_result: Callable[[Any], None] | None = None
+
+    def check(self, task: Any, running: list) -> None:
+        if self.admit is not None:
+            self.admit(task, running)
+
+    def clear(self, task: Any) -> None:
+        if self.discard is not None:
+            self.discard(task)
 
 
-def run_tasks(tasks: list, *, workers: int = 1, executor: cf.Executor | None = None,
+def run_tasks(tasks: list, run: Run, *, workers: int = 1, executor: cf.Executor | None = None,
               retries: int = 0, progress: bool = False,
-              warn: Callable[[str], None] | None = None) -> list:
-    """Run build tasks and return their results in task order.
+              warn: Callable[[str], None] | None = None,
+              admit: Callable[[Any, list], None] | None = None,
+              discard: Callable[[Any], None] | None = None,
+              on_remote_result: Callable[[Any], None] | None = None) -> list:
+    """Run ``run`` on each task and return the results in task order.
 
     Args:
-        tasks: :class:`kitti_prep.build.BuildTask` list.
+        tasks: picklable tasks with ``index``, ``n_frames`` and ``label`` (see the module doc).
+        run: the task function, ``run(task, warn=None, on_frame=None) -> result``; module
+            level, so that it pickles by name.
         workers: 1 runs in this process; more start a local process pool (spawned, one OpenCV
             thread each, killed with this process).
         executor: any ``concurrent.futures.Executor`` to use instead (e.g. Dask's).
         retries: how often a failed task is tried again (a crashed worker, a lost Dask worker,
             an unexpected exception); kitti-prep's own errors are not retried.
         progress: tqdm bar on stderr: frames, frames/s across the workers, tasks done, retries.
-        warn: called with one line per skipped frame and per retry.
+        warn: called with one line per retry; passed on to ``run`` in this process.
+        admit: ``admit(task, running_tasks)`` before a task starts; it refuses by raising.
+        discard: ``discard(task)`` removes what an attempt of ``task`` that did not finish
+            left behind; called for every task at the end and for the unfinished ones when
+            our own pool is gone.
+        on_remote_result: called with each result that came back from another process (where
+            ``warn`` could not be passed on), as it arrives.
 
     Returns:
-        One :class:`kitti_prep.build.TaskResult` per task, in the order of ``tasks``.
+        One result per task, in the order of ``tasks``.
 
     Raises:
         ConfigError: ``retries`` < 0 or ``workers`` < 1.
-        ShardError: the output folder is full, read-only or forbidden.
         TaskError: a task still failed after its retries.
-        KittiPrepError: a task's own error (bad data, config), at its first occurrence.
+        KittiPrepError: a task's own error (bad data, config, ``admit``'s refusal), at its
+            first occurrence.
     """
     if not isinstance(retries, int) or retries < 0:
         raise ConfigError(f"retries must be an integer >= 0, got {retries!r}")
     if workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers}")
+    hooks = _Hooks(warn, admit, discard, on_remote_result)
     bar = _Progress(tasks, progress)
     try:
         if executor is None and workers == 1:
-            results = _run_here(tasks, retries, bar, warn)
+            results = _run_here(run, tasks, retries, bar, hooks)
         else:
-            results = _run_pool(tasks, workers, executor, retries, bar, warn)
+            results = _run_pool(run, tasks, workers, executor, retries, bar, hooks)
     finally:
         bar.close()
-    for task in tasks:  # what killed attempts left behind (each writer has its own temporary)
-        for tmp in temporaries(Path(task.out), task):
-            tmp.unlink(missing_ok=True)
+    for task in tasks:  # what killed attempts left behind
+        hooks.clear(task)
     return results
 
 
-def _space_check(task: Any, running: dict[int, Any]) -> None:
-    """Free-space check for ``task`` with room kept for the ``running`` tasks' unwritten bytes."""
-    out = Path(task.out)
-    if not out.is_dir() or (out / task.shard_name).is_file():
-        return  # not visible here (remote workers), or a finished shard to reuse
-    per_frame = measured_bytes_per_frame(out)
-    reserved = 0
-    for other in running.values():
-        written = sum(file_size(tmp) for tmp in temporaries(out, other))
-        reserved += max(0, estimate_task_bytes(other, per_frame) - written)
-    check_free_space(out, estimate_task_bytes(task, per_frame), reserved)
-
-
-def _run_here(tasks: list, retries: int, bar: _Progress,
-              warn: Callable[[str], None] | None) -> list:
+def _run_here(run: Run, tasks: list, retries: int, bar: _Progress, hooks: _Hooks) -> list:
+    warn = hooks.warn
     results = []
     for task in tasks:
         tries = 0
         while True:
-            _space_check(task, {})
+            hooks.check(task, [])
             counted = [0]
 
             def on_frame() -> None:
@@ -328,7 +337,7 @@ def _run_here(tasks: list, retries: int, bar: _Progress,
 
             tries += 1
             try:
-                result = run_task_safely(task, tries - 1, warn=warn, on_frame=on_frame)
+                result = run_task_safely(run, task, tries - 1, warn=warn, on_frame=on_frame)
             except Exception as exc:  # noqa: BLE001 - sorted by _retryable
                 if not _retryable(exc):
                     raise
@@ -345,10 +354,12 @@ def _run_here(tasks: list, retries: int, bar: _Progress,
     return results
 
 
-def _run_pool(tasks: list, workers: int, executor: Executor | None, retries: int,
-              bar: _Progress, warn: Callable[[str], None] | None) -> list:
+def _run_pool(run: Run, tasks: list, workers: int, executor: Executor | None, retries: int,
+              bar: _Progress, hooks: _Hooks) -> list:
+    warn = hooks.warn
     own = executor is None
     pool: Executor | None = executor
+    others = {p.pid for p in multiprocessing.active_children()}  # not our pool's workers
 
     def new_pool() -> Executor:
         return cf.ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
@@ -365,9 +376,9 @@ def _run_pool(tasks: list, workers: int, executor: Executor | None, retries: int
                 pool = new_pool()
             while queue and len(running) < window:
                 task = queue.popleft()
-                _space_check(task, {t.index: t for t in running.values()})
+                hooks.check(task, list({t.index: t for t in running.values()}.values()))
                 tries[task.index] += 1
-                running[pool.submit(run_task_safely, task, tries[task.index] - 1)] = task
+                running[pool.submit(run_task_safely, run, task, tries[task.index] - 1)] = task
             finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
             broken = False
             for fut in finished:
@@ -388,7 +399,8 @@ def _run_pool(tasks: list, workers: int, executor: Executor | None, retries: int
                     continue
                 done[task.index] = result
                 bar.task_done(task)
-                _warn_skips(result, warn)
+                if hooks.on_remote_result is not None:
+                    hooks.on_remote_result(result)
             if broken and own:
                 # every future of a broken pool fails: put the rest back and start a new pool
                 for fut, task in list(running.items()):
@@ -404,7 +416,7 @@ def _run_pool(tasks: list, workers: int, executor: Executor | None, retries: int
         return [done[t.index] for t in tasks]
     except BaseException as exc:
         if own and pool is not None and not isinstance(exc, Exception):
-            _kill_workers(pool)  # Ctrl-C: do not wait for the running tasks to finish
+            _kill_workers(others)  # Ctrl-C: do not wait for the running tasks to finish
         raise
     finally:
         for fut in running:
@@ -416,13 +428,16 @@ def _run_pool(tasks: list, workers: int, executor: Executor | None, retries: int
             # pool terminates its other workers mid-write); finished shards stay for the rerun
             for task in tasks:
                 if task.index not in done:
-                    for tmp in temporaries(Path(task.out), task):
-                        tmp.unlink(missing_ok=True)
+                    hooks.clear(task)
 
 
-def _kill_workers(pool: Executor) -> None:
-    """SIGKILL the worker processes of our own local pool (on Ctrl-C)."""
-    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+def _kill_workers(others: set[int]) -> None:
+    """SIGKILL the worker processes of our own local pool (on Ctrl-C): the children of this
+    process (``multiprocessing.active_children()``) started since the pool's run began, i.e.
+    all but the process ids in ``others``."""
+    for proc in multiprocessing.active_children():
+        if proc.pid in others:
+            continue
         try:
             proc.kill()
         except (OSError, ValueError, AttributeError):

@@ -92,7 +92,7 @@ def estimate_task_bytes(task: Any, bytes_per_frame: float | None = None) -> int:
     """Upper estimate of the shard a task writes, bytes.
 
     Args:
-        task: a :class:`kitti_prep.build.BuildTask`.
+        task: a :class:`kitti_prep.tasks.BuildTask`.
         bytes_per_frame: measured from earlier shards of the same build; None uses the
             uncompressed size of a stored stereo pair (2 x H x W x 3 at the resize size) plus
             native ground truth (about 20 bytes a pixel) for frames that have it.
@@ -133,6 +133,33 @@ def temporaries(out: Path, task: Any) -> list[Path]:
     """Temporary files of a task: its shard's and its partial manifest's (``<name>*.tmp``)."""
     stem = task.shard_name[: -len(".h5")]
     return sorted(out.glob(f"{stem}.h5*.tmp")) + sorted(out.glob(f"{stem}.json*.tmp"))
+
+
+def remove_temporaries(task: Any) -> None:
+    """Delete what unfinished attempts of ``task`` left in its output folder (each writer has
+    its own temporary name)."""
+    for tmp in temporaries(Path(task.out), task):
+        tmp.unlink(missing_ok=True)
+
+
+def check_task_space(task: Any, running: list) -> None:
+    """Free-space check for ``task`` with room kept for the ``running`` tasks' unwritten bytes.
+
+    Skipped where the output folder is not visible here (remote workers) and for a task whose
+    finished shard is there to reuse.
+
+    Raises:
+        ShardError: not enough free space (see :func:`check_free_space`).
+    """
+    out = Path(task.out)
+    if not out.is_dir() or (out / task.shard_name).is_file():
+        return
+    per_frame = measured_bytes_per_frame(out)
+    reserved = 0
+    for other in running:
+        written = sum(file_size(tmp) for tmp in temporaries(out, other))
+        reserved += max(0, estimate_task_bytes(other, per_frame) - written)
+    check_free_space(out, estimate_task_bytes(task, per_frame), reserved)
 
 
 def file_size(path: Path) -> int:

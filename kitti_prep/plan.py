@@ -134,7 +134,7 @@ def plan_counts(sequences: Mapping[str, Iterable[int]], *, val_fraction: float, 
         ``triplets``, ``train`` / ``val`` (``{"groups", "sequences", "triplets"}``),
         ``assign`` (val_fraction, seed).
     """
-    from kitti_prep.build import assign_subset
+    from kitti_prep.subsets import assign_subset
 
     groups = groups or {}
     centres = centres or {}

@@ -58,9 +58,11 @@ class InstanceMask:
 class Frame:
     """One stereo frame of a sequence.
 
-    Readers emit frames with paths and no pixels; the decode stage fills ``left``/``right``.
-    A frame that failed to decode keeps ``error`` (the reason) and no pixels; the triplet stage
-    treats it as a gap and the build records it in the manifest.
+    Readers emit frames with paths and no pixels; the decode stage fills ``left``/``right``
+    (and ``gt`` from ``gt_paths``, ``masks`` by ``rel_path``), the egomotion stage
+    ``motion_from_prev``, the resize stage ``calib_native``. A frame that failed to decode keeps
+    ``error`` (the reason) and no pixels; the triplet stage treats it as a gap and the build
+    records it in the manifest.
 
     Attributes:
         sequence: sequence id (drive name, scene id or odometry sequence), no ``/``.
@@ -73,6 +75,14 @@ class Frame:
         masks: instance masks of the left image at native size, or None when not given.
         gt: native-size ground truth arrays (evaluation splits), or None.
         error: why this frame could not be used, or None.
+        gt_paths: native-size ground-truth files of this frame by name (e.g. ``disp_occ_0``),
+            read by the decode stage.
+        rel_path: path of the left image relative to the split root (the COCO ``file_name``
+            its instance masks are looked up by), or ``""``.
+        motion_from_prev: camera motion from the previous frame of the sequence (index - 1),
+            set by the egomotion stage; None for the first frame, after a gap or without one.
+        calib_native: calibration at the native image size, set by the resize stage (then
+            ``calib`` is that of the resized images); None before resizing.
     """
 
     sequence: str
@@ -87,7 +97,10 @@ class Frame:
     masks: list[InstanceMask] | None = None
     gt: dict[str, np.ndarray] | None = None
     error: str | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
+    gt_paths: dict[str, str] = field(default_factory=dict)
+    rel_path: str = ""
+    motion_from_prev: PairMotion | None = None
+    calib_native: StereoCalib | None = None
 
     @property
     def key(self) -> str:

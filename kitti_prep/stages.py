@@ -93,13 +93,12 @@ def _decode_one(frame: Frame, gt: bool, mask_index: Any) -> Frame:
                 raise ShapeError(
                     f"image {path} is {img.shape[1]}x{img.shape[0]} but its sequence "
                     f"{frame.sequence} is {w}x{h} (as its calibration says)")
-        gt_paths = frame.extra.get("gt_paths") or {}
-        if gt and gt_paths:
+        if gt and frame.gt_paths:
             frame.gt = {}
-            for name, path in sorted(gt_paths.items()):
+            for name, path in sorted(frame.gt_paths.items()):
                 frame.gt.update(_read_gt(name, path))
         if mask_index is not None:
-            frame.masks = mask_index.masks_for(frame.extra["rel_path"], (h, w))
+            frame.masks = mask_index.masks_for(frame.rel_path, (h, w))
     except KittiPrepError as exc:
         frame.left = frame.right = frame.gt = frame.masks = None
         frame.error = str(exc)
@@ -150,8 +149,7 @@ def _gt_motion(frames: Iterator[Frame]) -> Iterator[Frame]:
     for frame in frames:
         if (prev is not None and prev.sequence == frame.sequence and prev.index == frame.index - 1
                 and prev.pose is not None and frame.pose is not None):
-            frame.extra["motion_from_prev"] = PairMotion(
-                invert(frame.pose) @ prev.pose, source="gt")
+            frame.motion_from_prev = PairMotion(invert(frame.pose) @ prev.pose, source="gt")
         prev = frame
         yield frame
 
@@ -178,8 +176,8 @@ def make_egomotion_stage(ctx: TaskContext, source: str = "vo", **params: Any) ->
 
 # --------------------------------------------------------------------------------- triplets
 def _motion_fields(triplet: Triplet) -> Triplet:
-    back = triplet.frames[1].extra.get("motion_from_prev")  # (t-1) -> t
-    fwd = triplet.frames[2].extra.get("motion_from_prev")   # t -> (t+1)
+    back = triplet.frames[1].motion_from_prev  # (t-1) -> t
+    fwd = triplet.frames[2].motion_from_prev   # t -> (t+1)
     T = np.tile(np.eye(4), (2, 1, 1))
     for i, (motion, invert_it) in enumerate(((back, True), (fwd, False))):
         if motion is None:
@@ -254,16 +252,16 @@ def make_triplets_stage(ctx: TaskContext) -> Stage:
 
 # -------------------------------------------------------------------------------- instances
 def make_instances_stage(ctx: TaskContext, **params: Any) -> Stage:
-    """Align instance masks across the triplet (:mod:`kitti_prep.instances`); a no-op when
-    the build has no masks."""
+    """Align instance masks across the triplet (:func:`kitti_prep.instances.stage.make_align_stage`);
+    a no-op when the build has no masks (the parameters are checked all the same)."""
     if ctx.mask_index is None:
         from kitti_prep.instances.params import AlignParams  # validate params all the same
 
         AlignParams.from_dict(params)
         return lambda triplets: triplets
-    from kitti_prep.instances.stage import make_instances_stage as make
+    from kitti_prep.instances.stage import make_align_stage
 
-    return make(**params)
+    return make_align_stage(**params)
 
 
 # ----------------------------------------------------------------------------------- resize
@@ -271,7 +269,7 @@ def make_resize_stage(ctx: TaskContext, size: tuple[int, int] = (192, 640)) -> S
     """Resize images (area), ``K`` (pixel-centre rule) and label maps (nearest) to ``size``.
 
     Ground truth stays at native size; the native ``K`` and size travel in
-    ``frame.extra["calib_native"]``. Each frame is resized once even though it appears in up to
+    ``frame.calib_native``. Each frame is resized once even though it appears in up to
     three triplets.
     """
     if len(size) != 2 or min(size) <= 0:
@@ -289,7 +287,7 @@ def make_resize_stage(ctx: TaskContext, size: tuple[int, int] = (192, 640)) -> S
             right=resize_image(frame.right, size),
             calib=StereoCalib(K=K, baseline=frame.calib.baseline, size=size),
             masks=None,
-            extra={**frame.extra, "calib_native": frame.calib},
+            calib_native=frame.calib,
         )
         cache[frame.key] = out
         while len(cache) > 3:
@@ -305,7 +303,7 @@ def make_resize_stage(ctx: TaskContext, size: tuple[int, int] = (192, 640)) -> S
     return resize
 
 
-STAGES: dict[str, Callable[..., Stage]] = {
+PIPELINE_STAGES: dict[str, Callable[..., Stage]] = {
     "decode": make_decode_stage,
     "egomotion": make_egomotion_stage,
     "triplets": make_triplets_stage,
@@ -323,10 +321,10 @@ def make_stages(ctx: TaskContext, specs: list[dict[str, Any]]) -> list[tuple[str
     out = []
     for spec in specs:
         name = spec.get("name")
-        if name not in STAGES:
-            raise ConfigError(f"unknown stage {name!r}; valid stages are {', '.join(STAGES)}")
+        if name not in PIPELINE_STAGES:
+            raise ConfigError(f"unknown stage {name!r}; valid stages are {', '.join(PIPELINE_STAGES)}")
         params = {k: v for k, v in spec.items() if k != "name"}
-        factory = STAGES[name]
+        factory = PIPELINE_STAGES[name]
         sig = inspect.signature(factory)
         if not any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values()):
             _no_params(name, {k: v for k, v in params.items() if k not in sig.parameters},

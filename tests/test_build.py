@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from fake_kitti import make_flow2015_tree, make_odometry_tree, odometry_poses
-from kitti_prep.build import assign_subset, build, plan_tasks
+from kitti_prep.builder import build
+from kitti_prep.planning import plan_tasks
+from kitti_prep.subsets import assign_subset
 from kitti_prep.config import load_pipeline
 from kitti_prep.errors import ConfigError, DataLayoutError, OutputLockedError
 from kitti_prep.geometry import invert, scale_intrinsics

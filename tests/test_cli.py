@@ -47,12 +47,12 @@ def test_cli_build_odometry_with_gt_egomotion(tmp_path, capsys):
 
 
 def test_cli_unexpected_error_keeps_traceback(monkeypatch):
-    import kitti_prep.build
+    import kitti_prep.builder
 
     def boom(*a, **k):
         raise RuntimeError("bug")
 
-    monkeypatch.setattr(kitti_prep.build, "build", boom)
+    monkeypatch.setattr(kitti_prep.builder, "build", boom)
     with pytest.raises(RuntimeError):
         main(["build", "--split", "odometry", "--root", ".", "-q"])
 
@@ -63,7 +63,7 @@ def test_cli_leaves_with_os_exit_after_a_failed_hdf5_write(monkeypatch, capsys):
     from kitti_prep.shards import files
 
     calls = []
-    monkeypatch.setattr(files, "_LEAKED", [object()])
+    monkeypatch.setattr(files, "LEAKED_FILES", [object()])
     monkeypatch.setattr(cli.os, "_exit", lambda code: calls.append(code))
     main(["build", "--split", "odometry", "--root", "/nonexistent", "-q"])
     assert calls == [2]
@@ -76,6 +76,6 @@ def test_cli_leaves_with_os_exit_after_a_failed_hdf5_write(monkeypatch, capsys):
     (ValueError("bad"), False),
 ])
 def test_write_failure_detection(exc, failed):
-    from kitti_prep.shards.files import _is_write_failure
+    from kitti_prep.shards.files import is_write_failure
 
-    assert _is_write_failure(exc) is failed
+    assert is_write_failure(exc) is failed

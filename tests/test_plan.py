@@ -7,7 +7,8 @@ import json
 import pytest
 
 from fake_kitti import make_odometry_tree
-from kitti_prep.build import assign_subset, build
+from kitti_prep.builder import build
+from kitti_prep.subsets import assign_subset
 from kitti_prep.cli import main
 from kitti_prep.config import load_pipeline
 from kitti_prep.errors import CorruptFileError, DataLayoutError

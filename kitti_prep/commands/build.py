@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     import json
     from dataclasses import asdict
 
-    from kitti_prep.build import build
+    from kitti_prep.builder import build
     from kitti_prep.config import load_pipeline
     from kitti_prep.executors import make_executor
 

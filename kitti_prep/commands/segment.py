@@ -40,7 +40,7 @@ def list_images(split: str, root: str | None, max_sequences: int | None = None
     can use (for splits with fixed triplet centres only the centres and their neighbours)."""
     from pathlib import Path
 
-    from kitti_prep.build import default_root, list_sequences
+    from kitti_prep.planning import default_root, list_sequences
     from kitti_prep.config import load_pipeline
 
     config = load_pipeline(split)

@@ -1,6 +1,10 @@
 """Instance masks: COCO JSON in/out, temporal alignment over triplets, Mask R-CNN runner.
 
-Modules (import what you need; only :mod:`~kitti_prep.instances.maskrcnn` needs torch):
+The names in ``__all__`` are importable from here (``from kitti_prep.instances import MaskIndex``);
+each is imported from its module on first use, so importing the package stays light (only
+``load_maskrcnn`` and ``segment_to_coco`` need torch).
+
+Modules (only :mod:`~kitti_prep.instances.maskrcnn` needs torch):
 
 * :mod:`~kitti_prep.instances.coco`: :class:`~kitti_prep.instances.coco.MaskIndex` (read any
   Mask R-CNN's COCO JSON), :func:`~kitti_prep.instances.coco.write_coco`.
@@ -10,6 +14,27 @@ Modules (import what you need; only :mod:`~kitti_prep.instances.maskrcnn` needs 
   objects); :mod:`~kitti_prep.instances.occlusion`: which of two touching masks is nearer;
   :mod:`~kitti_prep.instances.crops`: masks as bounding-box crops.
 * :mod:`~kitti_prep.instances.struct2depth`: the struct2depth rule, the baseline.
-* :mod:`~kitti_prep.instances.stage`: the pipeline stage ``make_instances_stage(**params)``.
+* :mod:`~kitti_prep.instances.stage`: ``make_align_stage(**params)``, the stage behind the
+  pipeline's ``instances`` (:func:`kitti_prep.stages.make_instances_stage`).
 * :mod:`~kitti_prep.instances.maskrcnn`: torchvision Mask R-CNN from a local weights file.
 """
+
+from kitti_prep.lazy import lazy_exports
+
+_EXPORTS = {
+    "MaskIndex": "kitti_prep.instances.coco",
+    "write_coco": "kitti_prep.instances.coco",
+    "encode_mask": "kitti_prep.instances.coco",
+    "decode_segmentation": "kitti_prep.instances.coco",
+    "check_masks_file": "kitti_prep.instances.coco",
+    "COCO_NAMES": "kitti_prep.instances.coco",
+    "AlignParams": "kitti_prep.instances.params",
+    "align_triplet": "kitti_prep.instances.align",
+    "make_align_stage": "kitti_prep.instances.stage",
+    "load_maskrcnn": "kitti_prep.instances.maskrcnn",
+    "segment_to_coco": "kitti_prep.instances.maskrcnn",
+}
+
+__all__ = sorted(_EXPORTS)
+
+__getattr__, __dir__ = lazy_exports(__name__, globals(), _EXPORTS)

@@ -11,7 +11,7 @@ from kitti_prep.instances.align import align_triplet
 from kitti_prep.instances.params import AlignParams
 from kitti_prep.sample import Triplet
 
-__all__ = ["make_instances_stage"]
+__all__ = ["make_align_stage"]
 
 
 def _native_hw(triplet: Triplet) -> tuple[int, int]:
@@ -21,7 +21,7 @@ def _native_hw(triplet: Triplet) -> tuple[int, int]:
     return tuple(int(v) for v in triplet.frames[1].calib.size)
 
 
-def make_instances_stage(**params: Any) -> Callable[[Iterator[Triplet]], Iterator[Triplet]]:
+def make_align_stage(**params: Any) -> Callable[[Iterator[Triplet]], Iterator[Triplet]]:
     """Make the stage that fills the instance fields of native-size triplets.
 
     For each triplet whose three frames carry ``masks`` (native size, from the decode stage), it

@@ -1,7 +1,7 @@
 """The build's VO stage: pair motions from stereo visual odometry, one pass per sequence.
 
 Frames arrive decoded at native size, in order, one sequence at a time. Each frame whose
-predecessor (same sequence, index - 1) was processed gets ``frame.extra["motion_from_prev"]``, a
+predecessor (same sequence, index - 1) was processed gets ``frame.motion_from_prev``, a
 :class:`~kitti_prep.sample.PairMotion` with ``source="vo"``. A new sequence, a gap in the indices,
 a frame without pixels (decode failure) or a change of calibration restarts the estimator, so no
 motion is ever claimed across a gap. Each frame is converted to grey once and seen once.
@@ -49,7 +49,7 @@ def make_vo_stage(**params) -> Callable[[Iterator[Frame]], Iterator[Frame]]:
                 vo.reset()
             motion = vo.step(frame.left, frame.right)
             if motion is not None:
-                frame.extra["motion_from_prev"] = motion
+                frame.motion_from_prev = motion
             last = (frame.sequence, frame.index)
             yield frame
 

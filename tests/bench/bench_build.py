@@ -65,7 +65,7 @@ def decode_floor(root: Path, frames: int) -> float:
 
 
 def run_build(root: Path, out: Path, workers: int = 1, prefetch: int = 2) -> dict:
-    from kitti_prep.build import build
+    from kitti_prep.builder import build
     from kitti_prep.config import load_pipeline
 
     cfg = load_pipeline("raw").with_stage_params("egomotion", source="none")

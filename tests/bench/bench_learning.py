@@ -60,7 +60,7 @@ SEEDS = {"raw": 0, "flow": 1, "tracking": 2}
 
 def make_data(work: Path, cfg: dict, keep: bool) -> dict[str, Path]:
     """Synthesise and build the three splits; returns their shard folders and roots."""
-    from kitti_prep.build import build
+    from kitti_prep.builder import build
     from kitti_prep.config import load_pipeline
     from kitti_prep.synth import generate
 

@@ -3,7 +3,7 @@
 Run: ``.venv/bin/python tests/bench/bench_loading.py [--frames 34] [--samples 600]``
 
 Data: the synthetic generator writes a ``raw`` drive at 192x640 (so the build's resize is a
-no-op and both formats hold identical pixels); ``kitti_prep.build.build`` turns it into shards
+no-op and both formats hold identical pixels); ``kitti_prep.build`` turns it into shards
 twice, with the raw pipeline's default (``compression = "none"``) and with gzip level 1. From the
 same triplets the benchmark writes the format most peers use (SfMLearner's ``prepare_train_data``
 output): per triplet one JPEG strip of the three left frames side by side (t-1, t, t+1), one of
@@ -136,7 +136,7 @@ def main() -> None:
     args = ap.parse_args()
     cv2.setNumThreads(1)
     torch.set_num_threads(1)
-    from kitti_prep.build import build
+    from kitti_prep.builder import build
     from kitti_prep.config import load_pipeline
     from kitti_prep.synth import generate
     from kitti_prep.train import TripletDataset

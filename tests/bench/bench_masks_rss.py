@@ -4,7 +4,7 @@ Run: ``.venv/bin/python tests/bench/bench_masks_rss.py [--frames 12] [--mb 200]`
 Prints one JSON object.
 
 A raw tree of ``--frames`` random 375 x 1242 stereo frames (one drive) is built twice with
-``--masks``, each build in a fresh process (``kitti_prep.build.build``, one worker, ego-motion
+``--masks``, each build in a fresh process (``kitti_prep.build``, one worker, ego-motion
 ``none``), and the process's peak resident set size (``ru_maxrss``) is reported:
 
 * ``small``: 20 detections per image (cars, score 0.9);
@@ -34,7 +34,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 _CHILD = """
 import json, resource, sys, time
-from kitti_prep.build import build
+from kitti_prep.builder import build
 t0 = time.perf_counter()
 report = build("raw", sys.argv[1], sys.argv[2], masks=sys.argv[3], overwrite=True)
 print(json.dumps({"peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,

@@ -2,7 +2,7 @@
 
 Run: ``.venv/bin/python tests/bench/bench_monodepth2.py [--frames 34] [--samples 600] [--batch 12]``
 
-Data: the synthetic generator writes a ``raw`` drive at 192x640 and ``kitti_prep.build.build``
+Data: the synthetic generator writes a ``raw`` drive at 192x640 and ``kitti_prep.build``
 turns it into shards with the raw pipeline's defaults; ``kitti-prep export --format monodepth2``
 writes its split lines (both cameras). The dataset is
 :class:`kitti_prep.adapters.monodepth2.KittiPrepMonoDataset` as monodepth2's trainer creates it
@@ -84,7 +84,7 @@ def main() -> None:
     cv2.setNumThreads(1)
     torch.set_num_threads(1)
     from kitti_prep.adapters.monodepth2 import KittiPrepMonoDataset, read_split
-    from kitti_prep.build import build
+    from kitti_prep.builder import build
     from kitti_prep.config import load_pipeline
     from kitti_prep.export import export
     from kitti_prep.synth import generate

@@ -91,7 +91,7 @@ def child_build(root: str, out: str, toml: str, workers: int, executor: str) -> 
     """One build in this (fresh) process."""
     import cv2
 
-    from kitti_prep.build import build
+    from kitti_prep.builder import build
     from kitti_prep.executors import make_executor
 
     cv2.setNumThreads(1)

@@ -4,7 +4,7 @@ Run: ``.venv/bin/python tests/bench/bench_train.py [--encoders resnet18 resnet50
 [--device cpu|cuda] [--threads 1]``
 
 Data: a synthetic ``raw`` drive at 192x640 with its noisy Mask R-CNN-like masks, built into shards
-by ``kitti_prep.build.build`` (VO ego-motion, aligned instances), read by
+by ``kitti_prep.build`` (VO ego-motion, aligned instances), read by
 :class:`kitti_prep.train.TripletDataset` with the stage's default flip and colour jitter.
 
 A step is what :func:`kitti_prep.train.train` does per step once the batch is loaded (loading is
@@ -85,7 +85,7 @@ def main() -> None:
     args = ap.parse_args()
     cv2.setNumThreads(1)
     torch.set_num_threads(args.threads)
-    from kitti_prep.build import build
+    from kitti_prep.builder import build
     from kitti_prep.config import load_pipeline
     from kitti_prep.synth import generate
 

@@ -9,7 +9,7 @@ import h5py
 import pytest
 
 from evalfakes import write_preds
-from kitti_prep.build import build
+from kitti_prep.builder import build
 from kitti_prep.cli import main
 from kitti_prep.config import load_pipeline
 from kitti_prep.errors import ConfigError, CorruptFileError, DataLayoutError

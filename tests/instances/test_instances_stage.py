@@ -9,7 +9,7 @@ from instance_masks import HW, box, car
 
 from kitti_prep.errors import ConfigError
 from kitti_prep.geometry import make_transform, matrix_from_euler
-from kitti_prep.instances.stage import make_instances_stage
+from kitti_prep.instances.stage import make_align_stage
 from kitti_prep.sample import Frame, InstanceMask, StereoCalib, Triplet
 
 K = np.array([[721.5, 0, 609.6], [0, 721.5, 172.9], [0, 0, 1]])
@@ -27,7 +27,7 @@ def _triplet(masks, T=None, vo_ok=(True, True)):
 def test_instances_stage_fills_the_triplet_fields():
     masks = [[car(100, 100 + 10 * t), car(200, 600, cls=1), car(250, 900, score=0.2)]
              for t in range(3)]
-    (out,) = list(make_instances_stage()(iter([_triplet(masks)])))
+    (out,) = list(make_align_stage()(iter([_triplet(masks)])))
     assert out.instances.shape == (3, *HW) and out.instances.dtype == np.uint8
     assert out.instance_class.tolist() == [3] and out.instance_class.dtype == np.int16
     assert out.instance_score.tolist() == pytest.approx([0.9])
@@ -39,7 +39,7 @@ def test_instances_stage_fills_the_triplet_fields():
 
 
 def test_instances_stage_passes_triplets_without_masks():
-    stage = make_instances_stage(score_min=0.3)
+    stage = make_align_stage(score_min=0.3)
     (out,) = list(stage(iter([_triplet([[car(100, 100)], None, [car(100, 100)]])])))
     assert out.instances.shape == (3, *HW) and not out.instances.any()
     assert out.instance_class.shape == (0,) and out.instance_score.shape == (0,)
@@ -55,7 +55,7 @@ def test_instances_stage_compensates_rotation_only_where_vo_is_trusted():
               for s in range(2)]
     masks = [[InstanceMask(warped[0], 3, 0.9)], [InstanceMask(at_t, 3, 0.9)],
              [InstanceMask(warped[1], 3, 0.9)]]
-    stage = make_instances_stage(predicted_candidates=False)  # the compensation alone
+    stage = make_align_stage(predicted_candidates=False)  # the compensation alone
     (ok,) = list(stage(iter([_triplet(masks, T)])))
     assert ok.instance_class.tolist() == [3]
     (bad,) = list(stage(iter([_triplet(masks, T, vo_ok=(True, False))])))
@@ -66,4 +66,4 @@ def test_instances_stage_compensates_rotation_only_where_vo_is_trusted():
 
 def test_instances_stage_unknown_parameter():
     with pytest.raises(ConfigError, match=r"unknown parameter\(s\) iou_min; valid: classes"):
-        make_instances_stage(iou_min=0.5)
+        make_align_stage(iou_min=0.5)

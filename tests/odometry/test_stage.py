@@ -30,9 +30,9 @@ def test_vo_stage_sets_motion_where_the_predecessor_was_seen(seq06, seq06_images
               + [_frame(seq06, seq06_images, 28, sequence="07")])       # a new sequence
     out = list(make_vo_stage()(iter(frames)))
     assert [f.index for f in out] == [20, 21, 22, 24, 25, 26, 27, 28]
-    has = ["motion_from_prev" in f.extra for f in out]
+    has = [f.motion_from_prev is not None for f in out]
     assert has == [False, True, True, False, True, False, False, False]
-    m = out[4].extra["motion_from_prev"]
+    m = out[4].motion_from_prev
     assert isinstance(m, PairMotion) and m.source == "vo" and m.ok
     assert m.T_next_prev[2, 3] == pytest.approx(-1.2, abs=0.05)  # ~1.2 m forward per frame
 
@@ -44,7 +44,7 @@ def test_vo_stage_matches_the_estimator(seq06, seq06_images):
     vo = StereoVO(seq06.calib.K, seq06.calib.baseline, seed=3)
     vo.step(*seq06_images[20])
     direct = vo.step(*seq06_images[21])
-    assert np.array_equal(out[1].extra["motion_from_prev"].T_next_prev, direct.T_next_prev)
+    assert np.array_equal(out[1].motion_from_prev.T_next_prev, direct.T_next_prev)
 
 
 def test_vo_stage_unknown_parameter_lists_the_valid_ones():

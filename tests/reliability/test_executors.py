@@ -9,7 +9,7 @@ import pytest
 
 from reliability_helpers import cli_args, leftovers, output_files, seed_created
 from kitti_prep import executors
-from kitti_prep.build import build
+from kitti_prep.builder import build
 from kitti_prep.cli import main
 from kitti_prep.config import load_pipeline
 from kitti_prep.errors import ConfigError, CorruptFileError, TaskError
@@ -120,9 +120,9 @@ def test_run_tasks_worker_killed_without_retries_is_one_clear_line(odo_tree, odo
 
 def test_run_tasks_in_process_retries_a_transient_failure(odo_tree, odo_pipeline, reference,
                                                           monkeypatch, tmp_path):
-    import kitti_prep.build as build_module
+    import kitti_prep.tasks as task_module
 
-    real, calls = build_module.run_task, []
+    real, calls = task_module.run_task, []
 
     def flaky(task, **kwargs):
         calls.append(task.index)
@@ -130,7 +130,7 @@ def test_run_tasks_in_process_retries_a_transient_failure(odo_tree, odo_pipeline
             raise RuntimeError("transient trouble")
         return real(task, **kwargs)
 
-    monkeypatch.setattr(build_module, "run_task", flaky)
+    monkeypatch.setattr(task_module, "run_task", flaky)
     out = tmp_path / "flaky"
     seed_created(reference, out)
     lines = []
@@ -146,7 +146,7 @@ def test_run_tasks_in_process_retries_a_transient_failure(odo_tree, odo_pipeline
 
 def test_run_tasks_does_not_retry_kitti_prep_errors(odo_tree, odo_pipeline, monkeypatch,
                                                     tmp_path):
-    import kitti_prep.build as build_module
+    import kitti_prep.tasks as task_module
 
     calls = []
 
@@ -154,7 +154,7 @@ def test_run_tasks_does_not_retry_kitti_prep_errors(odo_tree, odo_pipeline, monk
         calls.append(task.index)
         raise CorruptFileError("image x.png is not a readable PNG")
 
-    monkeypatch.setattr(build_module, "run_task", broken)
+    monkeypatch.setattr(task_module, "run_task", broken)
     with pytest.raises(CorruptFileError, match="x.png"):
         build(_config(odo_pipeline), odo_tree, tmp_path / "out", retries=3)
     assert calls == [0]
@@ -188,7 +188,7 @@ def test_run_tasks_progress_shows_tasks_and_frame_rate(odo_tree, odo_pipeline, t
 
 def test_run_tasks_rejects_negative_retries():
     with pytest.raises(ConfigError, match="retries must be an integer >= 0"):
-        run_tasks([], retries=-1)
+        run_tasks([], print, retries=-1)
 
 
 def test_make_executor_scheduler_needs_dask():

@@ -135,8 +135,8 @@ def test_build_disk_full_inside_hdf5_is_one_line_not_a_crash(odo_tree, odo_pipel
     out = disk / "out"
     seed_created(reference, out)
     args = cli_args(odo_tree, out, split=odo_pipeline)
-    proc = _cli_with("import kitti_prep.executors as ex\n"
-                     "ex.check_free_space = lambda *a, **k: None", *args)
+    proc = _cli_with("import kitti_prep.output_folder as of\n"
+                     "of.check_free_space = lambda *a, **k: None", *args)
     assert proc.returncode == 2, proc.stderr  # not 139 (SIGSEGV)
     assert f"no space left on device in output folder {out}" in _one_line(proc.stderr)
     assert not (out / "manifest.json").exists() and leftovers(out) == []

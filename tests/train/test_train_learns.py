@@ -24,7 +24,7 @@ STEPS = 300
 @pytest.fixture(scope="module")
 def drive(tmp_path_factory):
     """One synthetic raw drive of 12 frames (exact ego-motion), built at 64x192."""
-    from kitti_prep.build import build
+    from kitti_prep.builder import build
     from kitti_prep.config import load_pipeline
     from kitti_prep.synth import generate
 

@@ -1,0 +1,39 @@
+"""Facts of a split that a build records in its manifest: split reports and counts.
+
+- :func:`split_info`: the raw split's leakage report, the flow2015_tracking split's pairs;
+- :func:`split_counts`: how the triplet counts arise from the listed frames (:mod:`kitti_prep.plan`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from kitti_prep.config import PipelineConfig
+from kitti_prep.sample import SequenceSpec
+
+
+def split_info(config: PipelineConfig, root: Path) -> dict[str, Any]:
+    """Split-specific facts for the manifest (the raw split's leakage report, the pairs that
+    the flow2015_tracking split found and how each tracking sequence was located)."""
+    if config.reader == "raw" and config.reader_options.get("exclude_flow2015", True):
+        from kitti_prep.io.raw import leakage_report
+
+        return {"leakage": leakage_report(root)}
+    if config.reader == "flow2015_tracking":
+        from kitti_prep.io.flow2015_tracking import report
+
+        return {"flow2015_tracking": report(root, **config.reader_options)}
+    return {}
+
+
+def split_counts(config: PipelineConfig, specs: list[SequenceSpec], info: dict) -> dict:
+    """How the build's triplet counts arise from the listed frames (``kitti_prep.plan``);
+    ``info`` is :func:`split_info`'s result (its leakage report names the excluded drives)."""
+    from kitti_prep.plan import counts_from_specs
+
+    leakage = info.get("leakage")
+    if leakage:
+        return counts_from_specs(config, specs, leakage["excluded_drives"],
+                                 "scene flow 2015 drives (train_mapping.txt)")
+    return counts_from_specs(config, specs)
