@@ -42,7 +42,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def make_parser() -> argparse.ArgumentParser:
-    """Build the argument parser with every sub-command that can be imported."""
+    """Build the argument parser with every sub-command."""
     parser = _Parser(prog="kitti-prep",
                      description="Turn KITTI video into HDF5 training data for self-supervised "
                                  "depth and object-motion learning. Run 'kitti-prep COMMAND -h' "
@@ -51,13 +51,7 @@ def make_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"kitti-prep {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in COMMANDS:
-        try:
-            module = importlib.import_module(f"kitti_prep.commands.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"kitti_prep.commands.{name}":
-                raise
-            continue
-        module.add_parser(sub)
+        importlib.import_module(f"kitti_prep.commands.{name}").add_parser(sub)
     return parser
 
 

@@ -10,13 +10,12 @@ labels (one sequence, or all the keys' sequences at once, or exactly the pairs o
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import math
 import os
 import sys
 
-from kitti_prep.commands import add_quiet
+from kitti_prep.commands import add_quiet, evaluate_odometry
 
 
 def _default_root() -> str | None:
@@ -91,13 +90,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print the full result as JSON")
     add_quiet(p)
     p.set_defaults(func=run, evaluation="boxes")
-    try:
-        odometry = importlib.import_module("kitti_prep.commands.evaluate_odometry")
-    except ModuleNotFoundError as exc:
-        if exc.name != "kitti_prep.commands.evaluate_odometry":
-            raise
-    else:
-        odometry.add_subparser(sub)
+    evaluate_odometry.add_subparser(sub)
     parser.set_defaults(func=lambda args: _usage(parser))
 
 

@@ -125,7 +125,7 @@ def bench_synth(frames: int, n_sequences: int, root: str | None) -> dict:
             tmp = root  # generated earlier by this script or by `kitti-prep synth`
         else:
             try:
-                from kitti_prep.synth import generate  # engineer B's generator
+                from kitti_prep.synth import generate
             except ImportError as exc:
                 return {"skipped": f"kitti_prep.synth.generate is not available ({exc})"}
             tmp = root or tmp

@@ -258,13 +258,10 @@ def test_noc_ground_truth_counts_only_non_occluded_pixels(tmp_path, capsys):
     assert "over noc GT" in capsys.readouterr().out
 
 
-def test_odometry_evaluation_is_registered_when_its_module_exists(capsys):
-    import importlib.util
-
+def test_odometry_evaluation_is_registered(capsys):
     with pytest.raises(SystemExit):
         main(["evaluate", "--help"])
-    listed = "odometry" in capsys.readouterr().out
-    assert listed == (importlib.util.find_spec("kitti_prep.commands.evaluate_odometry") is not None)
+    assert "odometry" in capsys.readouterr().out
 
 
 def test_rows_stored_at_shard_size_are_resized_with_their_intrinsics(tree, tmp_path, capsys):
