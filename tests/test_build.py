@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from fake_kitti import make_flow2015_tree, make_odometry_tree, odometry_poses
+from .fake_kitti import make_flow2015_tree, make_odometry_tree, odometry_poses
 from kitti_prep.build import assign_subset, build, plan_tasks
 from kitti_prep.config import load_pipeline
 from kitti_prep.errors import ConfigError, DataLayoutError, OutputLockedError

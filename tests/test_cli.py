@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from fake_kitti import make_odometry_tree
+from .fake_kitti import make_odometry_tree
 from kitti_prep.cli import main
 
 

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from fake_kitti import make_odometry_tree
+from .fake_kitti import make_odometry_tree
 from kitti_prep.build import assign_subset, build
 from kitti_prep.cli import main
 from kitti_prep.config import load_pipeline

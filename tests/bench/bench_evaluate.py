@@ -18,8 +18,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evaluate"))
-from evalfakes import BASELINE, FX, write_preds, write_scene  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # run as a script: the tests package
+from tests.evaluate.evalfakes import BASELINE, FX, write_preds, write_scene  # noqa: E402
 
 from kitti_prep.evaluate.benchmark import evaluate_outliers  # noqa: E402
 

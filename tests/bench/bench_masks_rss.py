@@ -43,8 +43,8 @@ print(json.dumps({"peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_max
 
 
 def _tree(root: Path, frames: int) -> list[str]:
-    sys.path.insert(0, str(REPO / "tests" / "reliability"))
-    from reliability_helpers import make_raw_tree
+    sys.path.insert(0, str(REPO))  # run as a script: the tests package
+    from tests.reliability.reliability_helpers import make_raw_tree
 
     make_raw_tree(root, frames=frames, hw=HW)
     return sorted(p.relative_to(root).as_posix() for p in root.rglob("image_02/data/*.png"))

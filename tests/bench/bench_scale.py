@@ -34,8 +34,7 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(REPO / "tests" / "bench"))
-sys.path.insert(0, str(REPO / "tests" / "reliability"))
+sys.path.insert(0, str(REPO))  # run as a script: the tests package and kitti_prep from here
 
 from bench_build import SHARED, decode_floor  # noqa: E402
 
@@ -197,7 +196,7 @@ def memory(tmp: Path, sizes: list[int]) -> dict:
 
 
 def kills(tmp: Path, n_kills: int, frames: int = 60, chain: int = 5, seed: int = 0) -> dict:
-    from killing import kill_build, random_point
+    from tests.reliability.killing import kill_build, random_point
 
     root = make_drive(tmp / "kill_raw", frames)
     toml = pipeline_toml(tmp / "kill.toml", 10)

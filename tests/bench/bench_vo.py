@@ -161,8 +161,8 @@ def bench_synth(frames: int, n_sequences: int, root: str | None) -> dict:
 
 
 def bench_corridor(n: int) -> dict:
-    sys.path.insert(0, str(REPO / "tests" / "odometry"))
-    from scene import BASELINE, K, Corridor, trajectory
+    sys.path.insert(0, str(REPO))  # run as a script: the tests package
+    from tests.odometry.scene import BASELINE, K, Corridor, trajectory
 
     from kitti_prep.odometry.metric import SHORT_LENGTHS
 

@@ -8,7 +8,7 @@ import json
 import h5py
 import pytest
 
-from evalfakes import write_preds
+from .evalfakes import write_preds
 from kitti_prep.build import build
 from kitti_prep.cli import main
 from kitti_prep.config import load_pipeline
@@ -16,7 +16,7 @@ from kitti_prep.errors import ConfigError, CorruptFileError, DataLayoutError
 from kitti_prep.evaluate.box_pairs import pair_keys
 from kitti_prep.io.raw_mapping import TrackingLocation
 from kitti_prep.synth.write_linked import cut, planted_pairs
-from test_boxes_synthetic import exact_prediction
+from .test_boxes_synthetic import exact_prediction
 
 DRIVES, FRAMES = 2, 8
 

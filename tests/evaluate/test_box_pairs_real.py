@@ -9,7 +9,7 @@ import shutil
 import numpy as np
 import pytest
 
-from evalfakes import write_preds
+from .evalfakes import write_preds
 from kitti_prep.cli import main
 from kitti_prep.evaluate import benchmark
 from kitti_prep.evaluate.box_motion import evaluable_labels

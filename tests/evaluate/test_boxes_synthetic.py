@@ -8,7 +8,7 @@ import h5py
 import numpy as np
 import pytest
 
-from evalfakes import write_preds
+from .evalfakes import write_preds
 from kitti_prep.cli import main
 from kitti_prep.evaluate.box_motion import evaluable_labels
 from kitti_prep.io import tracking

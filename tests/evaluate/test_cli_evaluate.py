@@ -7,7 +7,7 @@ import re
 import numpy as np
 import pytest
 
-from evalfakes import BASELINE, FX, write_preds, write_scene
+from .evalfakes import BASELINE, FX, write_preds, write_scene
 from kitti_prep.cli import main
 from kitti_prep.evaluate.boxes import Box3D, motion_between
 from kitti_prep.io.gt import write_disparity, write_flow
@@ -267,7 +267,7 @@ def test_odometry_evaluation_is_registered(capsys):
 def test_rows_stored_at_shard_size_are_resized_with_their_intrinsics(tree, tmp_path, capsys):
     import h5py
 
-    from evalfakes import K_of
+    from .evalfakes import K_of
     from kitti_prep.geometry import scale_intrinsics
 
     pred = prediction("000000")

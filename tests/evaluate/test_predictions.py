@@ -4,7 +4,7 @@ import h5py
 import numpy as np
 import pytest
 
-from evalfakes import BASELINE, FX, write_preds
+from .evalfakes import BASELINE, FX, write_preds
 from kitti_prep.errors import CorruptFileError, DataLayoutError, ShapeError
 from kitti_prep.evaluate.predictions import (
     PredictionFile,

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from evalfakes import BASELINE, FX, write_scene
+from .evalfakes import BASELINE, FX, write_scene
 from kitti_prep.errors import ConfigError, DataLayoutError
 from kitti_prep.evaluate import scene_flow_gt as sfgt
 

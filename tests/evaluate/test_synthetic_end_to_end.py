@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from evalfakes import write_preds
+from .evalfakes import write_preds
 from kitti_prep.cli import main
 from kitti_prep.geometry import invert
 

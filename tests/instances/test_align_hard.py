@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from instance_masks import HW, box, car
+from .instance_masks import HW, box, car
 
 from kitti_prep.errors import ConfigError
 from kitti_prep.instances.align import AlignParams, align_triplet

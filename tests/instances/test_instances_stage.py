@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from instance_masks import HW, box, car
+from .instance_masks import HW, box, car
 
 from kitti_prep.errors import ConfigError
 from kitti_prep.geometry import make_transform, matrix_from_euler

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from instance_masks import HW, car
+from .instance_masks import HW, car
 
 from kitti_prep.errors import ShapeError
 from kitti_prep.instances.align import AlignParams, align_triplet

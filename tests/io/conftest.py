@@ -6,7 +6,7 @@ reader reads a PNG header (odometry takes the image size from the first left ima
 
 import numpy as np
 import pytest
-from io_trees import projection, touch, write_cam_to_cam
+from .io_trees import projection, touch, write_cam_to_cam
 
 from kitti_prep.io.calib import write_calib_file
 from kitti_prep.io.images import write_png

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from reliability_helpers import cli_args, pipeline_toml
+from .reliability_helpers import cli_args, pipeline_toml
 
-from fake_kitti import make_odometry_tree
+from ..fake_kitti import make_odometry_tree
 
 
 @pytest.fixture(scope="session")

@@ -8,11 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-TESTS = Path(__file__).resolve().parents[1]
-if str(TESTS) not in sys.path:  # fake_kitti lives in tests/
-    sys.path.insert(0, str(TESTS))
-
-REPO = TESTS.parent
+REPO = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)}
 
 
@@ -72,7 +68,7 @@ def make_raw_tree(root: Path, frames: int = 6, hw=(40, 120), seed: int = 0,
     colour frames; call again on the same root to add another drive."""
     import numpy as np
 
-    from fake_kitti import cam_to_cam
+    from ..fake_kitti import cam_to_cam
     from kitti_prep.io.calib import write_calib_file
     from kitti_prep.io.images import write_png
     from kitti_prep.io.poses import write_timestamps

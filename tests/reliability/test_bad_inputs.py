@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from reliability_helpers import make_raw_tree, write_masks
-from fake_kitti import make_odometry_tree
+from .reliability_helpers import make_raw_tree, write_masks
+from ..fake_kitti import make_odometry_tree
 from kitti_prep.cli import main
 from kitti_prep.io.images import write_png
 from kitti_prep.shards import Manifest, ShardDataset

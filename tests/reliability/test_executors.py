@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from reliability_helpers import cli_args, leftovers, output_files, seed_created
+from .reliability_helpers import cli_args, leftovers, output_files, seed_created
 from kitti_prep import executors
 from kitti_prep.build import build
 from kitti_prep.cli import main

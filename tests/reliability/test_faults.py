@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from reliability_helpers import (ENV, REPO, cli_args, cli_command, leftovers, output_files,
+from .reliability_helpers import (ENV, REPO, cli_args, cli_command, leftovers, output_files,
                                  run_cli, seed_created)
 from kitti_prep.cli import main
 from kitti_prep.shards import Manifest, verify

@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import pytest
 
-from reliability_helpers import (ENV, REPO, cli_args, cli_command, leftovers, output_files,
+from .reliability_helpers import (ENV, REPO, cli_args, cli_command, leftovers, output_files,
                                  seed_created)
-from killing import kill_build
+from .killing import kill_build
 from kitti_prep.cli import main
 
 

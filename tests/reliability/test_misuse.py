@@ -10,8 +10,8 @@ import sys
 import numpy as np
 import pytest
 
-from fake_kitti import make_flow2015_tree, make_odometry_tree
-from reliability_helpers import ENV, REPO, cli_command, make_raw_tree, write_masks
+from ..fake_kitti import make_flow2015_tree, make_odometry_tree
+from .reliability_helpers import ENV, REPO, cli_command, make_raw_tree, write_masks
 from kitti_prep.cli import main
 from kitti_prep.io.poses import write_poses
 from kitti_prep.shards import Manifest, verify

@@ -10,7 +10,7 @@ import shutil
 import numpy as np
 import pytest
 
-from reliability_helpers import make_raw_tree, output_files, pipeline_toml, write_masks
+from .reliability_helpers import make_raw_tree, output_files, pipeline_toml, write_masks
 from kitti_prep.cli import main
 from kitti_prep.io.images import read_rgb, write_png
 from kitti_prep.shards import Manifest, ShardDataset, verify

@@ -8,7 +8,7 @@ from kitti_prep.errors import ConfigError, ShapeError
 from kitti_prep.train.data import StepSampler, color_augment, crop_sample, flip_sample
 from kitti_prep.train.losses import left_right_loss, photometric_loss
 from kitti_prep.train.warp import pixel_transforms, warp
-from train_scene import BASELINE, numpy_sample, right_of
+from .train_scene import BASELINE, numpy_sample, right_of
 
 
 def _t(x):

@@ -13,7 +13,7 @@ from kitti_prep.train.checkpoint import load_checkpoint
 from kitti_prep.train.data import StepSampler
 from kitti_prep.train.distributed import Context, GlobalBatchNorm2d, RankSampler, sync_batchnorm
 from kitti_prep.train.loop import ModelConfig, TrainConfig, train
-from train_scene import SceneDataset
+from .train_scene import SceneDataset
 
 TINY = ModelConfig("resnet18", base_width=8, obj_width=4)
 

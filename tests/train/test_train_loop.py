@@ -8,7 +8,7 @@ import torch
 from kitti_prep.errors import CheckpointError, ConfigError
 from kitti_prep.train.checkpoint import load_checkpoint
 from kitti_prep.train.loop import CSV_COLUMNS, ModelConfig, TrainConfig, load_networks, train
-from train_scene import SceneDataset
+from .train_scene import SceneDataset
 
 TINY = ModelConfig("resnet18", base_width=4, obj_width=4)
 

@@ -17,7 +17,7 @@ from kitti_prep.train.losses import (
 )
 from kitti_prep.train.objmotion_net import motion_to_matrix, object_motion
 from kitti_prep.train.warp import backproject, pixel_transforms, rigid_inverse, warp
-from train_scene import BASELINE, make_batch
+from .train_scene import BASELINE, make_batch
 
 
 def _images(batch):

@@ -6,7 +6,7 @@ import torch
 from kitti_prep.errors import ConfigError
 from kitti_prep.train.loop import ModelConfig, TrainConfig, train
 from kitti_prep.train.objective import forward_losses, select_instances, stage_weights
-from train_scene import SceneDataset, make_batch
+from .train_scene import SceneDataset, make_batch
 
 TINY = ModelConfig("resnet18", base_width=8, obj_width=4)
 

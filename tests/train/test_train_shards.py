@@ -157,7 +157,7 @@ def test_cli_without_torch_says_how_to_install(command, monkeypatch):
 def test_predict_sample_without_native_size_uses_the_shard_size():
     from kitti_prep.train import ModelConfig
     from kitti_prep.train.predict import predict_sample
-    from train_scene import numpy_sample
+    from .train_scene import numpy_sample
 
     s, _ = numpy_sample(size=(64, 128))
     depth_net, obj_net = ModelConfig("resnet18", base_width=4, obj_width=4).build()

@@ -1,6 +1,6 @@
 import pytest
 
-from fake_kitti import make_tracking_tree
+from ..fake_kitti import make_tracking_tree
 from kitti_prep.build import build
 from kitti_prep.config import load_pipeline
 from kitti_prep.errors import ConfigError, DataLayoutError

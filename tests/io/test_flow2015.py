@@ -4,7 +4,7 @@ import pytest
 
 from kitti_prep.errors import CalibrationError, ConfigError, DataLayoutError
 from kitti_prep.io import flow2015
-from io_trees import write_cam_to_cam
+from .io_trees import write_cam_to_cam
 
 
 def test_flow2015_sequences_frames_gt_and_calib(flow_tree):

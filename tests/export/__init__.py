@@ -1,0 +1,1 @@
+"""Tests of kitti_prep.export."""

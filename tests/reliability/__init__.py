@@ -1,0 +1,1 @@
+"""Tests of the reliability of builds: bad inputs, faults, kills, executors, reruns."""
