@@ -1,6 +1,6 @@
 """Typed records that flow between the pipeline stages.
 
-Conventions (see DESIGN.md): ``T_a_b`` maps points from frame b to frame a; sizes are
+Conventions (docs/conventions.md): ``T_a_b`` maps points from frame b to frame a; sizes are
 ``(height, width)``; images are RGB ``uint8``; ``K`` belongs to the image it travels with.
 """
 

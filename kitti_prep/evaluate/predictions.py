@@ -16,7 +16,7 @@ shard's size because the shard did not know the native one (file attribute ``siz
 truth's size the same way, with ``K`` rescaled (:func:`resize_prediction`).
 
 A submission folder holds ``disp_0/``, ``disp_1/`` and ``flow/`` with ``NNNNNN_10.png`` files in
-the GT encodings (KITTI_FORMATS 3.2), as the KITTI server takes them.
+the GT encodings (docs/kitti_formats.md §3.2), as the KITTI server takes them.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Temporal alignment of instance masks over a (t-1, t, t+1) triplet, at native resolution.
 
-The rule (DESIGN.md, Instances), in order:
+The rule (docs/conventions.md, Instances), in order:
 
 1. per frame, keep the rigid classes with ``score >= score_min`` and an area of at least
    ``min_area_px`` rescaled by image area (drops counted as ``class``, ``score``, ``area``);

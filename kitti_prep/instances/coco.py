@@ -1,6 +1,6 @@
 """Instance masks in COCO format: read (any Mask R-CNN's output) and write, via pycocotools.
 
-Accepted inputs (KITTI_FORMATS.md section 6):
+Accepted inputs (docs/kitti_formats.md §6):
 
 * a COCO dataset dict ``{"images": [...], "annotations": [...]}`` (what :func:`write_coco`
   writes; ground-truth style annotations without ``score`` count as score 1.0);

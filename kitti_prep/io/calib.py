@@ -8,7 +8,7 @@ Files read here:
 - odometry ``sequences/NN/calib.txt``: keys ``P0`` .. ``P3`` (3x4) and ``Tr``;
 - tracking ``calib/NNNN.txt``, whose keys ``R_rect`` and ``Tr_velo_cam`` have no colon.
 
-Stereo calibration (KITTI_FORMATS.md 1.8). Write ``P_i = K_i [I | t_i]``. Then
+Stereo calibration (docs/kitti_formats.md §1.8). Write ``P_i = K_i [I | t_i]``. Then
 ``K = P_left[:, :3]``, the exact translation of camera i from rectified cam 0 is
 ``t_i = K_i^-1 P_i[:, 3]``, and the baseline is the exact ``||t_left - t_right||`` in metres
 (2011_09_26 colour pair: 0.532719 m; the common x-only approximation gives 0.532725 m).
@@ -40,7 +40,7 @@ __all__ = [
 def read_calib_file(path: str | os.PathLike, keep_text: bool = False) -> dict[str, np.ndarray]:
     """Parse a KITTI calibration file into ``{key: values}``.
 
-    Rules (KITTI_FORMATS.md 1.6): each line is split on its **first** colon (``calib_time``
+    Rules (docs/kitti_formats.md §1.6): each line is split on its **first** colon (``calib_time``
     holds more colons); a line without a colon is split on its first whitespace (tracking's
     ``R_rect 9.99e-01 ...``); blank lines are skipped; values are whitespace-separated floats.
 

@@ -1,7 +1,7 @@
 """KITTI 2015 ground-truth PNG codecs: disparity, optical flow and object map.
 
 Encodings (KITTI stereo/flow/scene-flow 2015 devkit, ``io_disp.h``, ``io_flow.h``,
-``io_integer.h``; see KITTI_FORMATS.md 3.2):
+``io_integer.h``; see docs/kitti_formats.md §3.2):
 
 - disparity: 1-channel uint16, ``d = value / 256``; 0 = invalid. The writer stores a valid pixel
   as ``max(trunc(clip(d * 256, 0, 65535)), 1)`` so that a valid disparity is never 0.

@@ -21,7 +21,7 @@ its right partner (or the reverse) is a missing file.
 
 Poses: row i of ``poses/NN.txt`` is ``T_cam0(0)_cam0(i)``. For grey frames the pose is that row;
 for colour frames it is ``T_cam2(0)_cam2(i) = T_cam2_cam0 @ row_i @ inv(T_cam2_cam0)`` with
-``T_cam2_cam0 = [I | t_2]``, ``t_2 = K^-1 P2[:, 3]`` (KITTI_FORMATS.md 2.4). Timestamps are
+``T_cam2_cam0 = [I | t_2]``, ``t_2 = K^-1 P2[:, 3]`` (docs/kitti_formats.md §2.4). Timestamps are
 ``round(times[i] * 1e9)`` ns, or None without ``times.txt``.
 """
 

@@ -63,7 +63,7 @@ FLOW2015_DRIVES = tuple([f"2011_09_26_drive_{n:04d}" for n in _DRIVES_0926] + [
     "2011_10_03_drive_0047",
 ])
 """The 29 raw drives (without ``_sync``) that the 142 mapped scene flow 2015 training scenes come
-from (devkit ``mapping/train_mapping.txt``; KITTI_FORMATS.md 3.3)."""
+from (devkit ``mapping/train_mapping.txt``; docs/kitti_formats.md §3.3)."""
 
 _DATE = re.compile(r"\d{4}_\d{2}_\d{2}")
 _FRAME_PNG = r"(\d{10})\.png"

@@ -1,6 +1,6 @@
 """The KITTI odometry metric (devkit rule) plus ATE and RPE, as kitti-odom-eval computes them.
 
-Devkit rule (KITTI_FORMATS.md 5.2): path length from the ground truth; segments start every
+Devkit rule (docs/kitti_formats.md §5.2): path length from the ground truth; segments start every
 ``step`` frames (10 in the devkit) and have lengths 100..800 m; a segment ends at the first frame
 whose distance exceeds the start's by more than the length; per segment the pose error is
 ``E = inv(inv(P_f) P_l) @ inv(G_f) G_l``; translation error ``|t(E)| / L`` and rotation error

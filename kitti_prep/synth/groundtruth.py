@@ -186,7 +186,7 @@ class SequenceGT:
 
     def T_src_tgt(self, tgt: int, src: int, cam: int = 2) -> np.ndarray:
         """Ego-motion: maps points of camera ``cam`` at ``tgt`` to camera ``cam`` at ``src``,
-        (4, 4) (DESIGN: ``T_src_tgt`` of a triplet with tgt = t, src = t +- 1)."""
+        (4, 4) (docs/conventions.md: ``T_src_tgt`` of a triplet with tgt = t, src = t +- 1)."""
         return invert(self.T_world_cam(src, cam)) @ self.T_world_cam(tgt, cam)
 
     def T_obj(self, obj_id: int, frame: int, to: int, cam: int = 2) -> np.ndarray:

@@ -54,7 +54,7 @@ def test_box_corners_bottom_face_at_location_y():
 
 def test_project_box_reproduces_the_worked_van_example(shared_data):
     P2 = read_tracking_calib(shared_data / "kitti_tracking/training/calib/0001.txt")["P2"]
-    # KITTI_FORMATS 4.4: (297.3, 163.6, 455.3, 294.2), the label has (296.7, 161.8, 455.2, 292.4)
+    # docs/kitti_formats.md §4.4: (297.3, 163.6, 455.3, 294.2), the label has (296.7, 161.8, 455.2, 292.4)
     np.testing.assert_allclose(project_box(VAN, P2), [297.3, 163.6, 455.3, 294.2], atol=0.06)
 
 

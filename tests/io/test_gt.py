@@ -17,7 +17,7 @@ from kitti_prep.io.images import read_png_unchanged, write_png, write_png_unchan
 
 
 def test_write_disparity_devkit_values(tmp_path):
-    # KITTI_FORMATS.md 3.2 [measured]: 10.5 -> 2688, 255.99 -> 65533, 0.001 -> 1, invalid -> 0
+    # docs/kitti_formats.md §3.2: 10.5 -> 2688, 255.99 -> 65533, 0.001 -> 1, invalid -> 0
     disp = np.array([[10.5, 255.99, 0.001, 7.0]])
     valid = np.array([[True, True, True, False]])
     write_disparity(tmp_path / "d.png", disp, valid)
@@ -51,7 +51,7 @@ def test_write_disparity_clips_large_values(tmp_path):
 
 
 def test_write_flow_devkit_values(tmp_path):
-    # KITTI_FORMATS.md 3.2 [measured]: u=1.5, v=-2.25 -> R 32864, G 32624, B 1
+    # docs/kitti_formats.md §3.2: u=1.5, v=-2.25 -> R 32864, G 32624, B 1
     flow = np.array([[[1.5, -2.25], [3.0, 4.0]]])
     valid = np.array([[True, False]])
     write_flow(tmp_path / "f.png", flow, valid)
