@@ -1,11 +1,39 @@
 """Shared fixtures: the real KITTI samples live in ../shared/data beside the repository."""
 
+import importlib.util
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
+
+EXTRAS = {
+    "train": ("torch",),
+    "maskrcnn": ("torch", "torchvision"),
+    "dask": ("dask.distributed",),
+    "blosc": ("hdf5plugin",),
+    "plot": ("matplotlib",),
+}
+"""Optional extras of pyproject.toml: the marker of each (registered there) and the modules it
+installs. A test marked ``@pytest.mark.<extra>`` is skipped, naming the extra, where they are
+missing; every other test runs without any extra."""
+
+
+def _installed(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except ModuleNotFoundError:  # the parent package is missing
+        return False
+
+
+def pytest_runtest_setup(item):
+    for extra, modules in EXTRAS.items():
+        if item.get_closest_marker(extra) is not None:
+            missing = [m for m in modules if not _installed(m)]
+            if missing:
+                pytest.skip(f"needs the [{extra}] extra ({', '.join(missing)} not installed): "
+                            f"pip install 'kitti-prep[{extra}]'")
 
 
 @pytest.fixture(scope="session")

@@ -5,8 +5,8 @@ import pytest
 
 from kitti_prep.adapters.color_jitter import Jitter
 
-tvf = pytest.importorskip("torchvision.transforms.functional")
-Image = pytest.importorskip("PIL.Image")
+tvf = pytest.importorskip("torchvision.transforms.functional", reason="needs the [maskrcnn] extra: pip install 'kitti-prep[maskrcnn]'")
+Image = pytest.importorskip("PIL.Image", reason="needs the [maskrcnn] extra: pip install 'kitti-prep[maskrcnn]'")
 
 
 def _torchvision(image, j: Jitter):

@@ -4,9 +4,10 @@ import random
 
 import numpy as np
 import pytest
-import torch
-import torch.nn.functional as F
-from torch.utils.data import DataLoader
+
+torch = pytest.importorskip("torch", reason="needs the [train] extra: pip install 'kitti-prep[train]'")
+import torch.nn.functional as F  # noqa: E402
+from torch.utils.data import DataLoader  # noqa: E402
 
 from kitti_prep.adapters.monodepth2 import FULL_RES_SHAPE, KittiPrepMonoDataset, parse_line
 from kitti_prep.errors import ConfigError

@@ -1,10 +1,15 @@
 """Benchmark of the stereo VO: accuracy and CPU time per frame; prints one JSON object.
 
     .venv/bin/python tests/bench/bench_vo.py [--repeats 3] [--synth-root DIR] [--synth-frames 250] [--no-synth]
+        [--libviso2-poses 06.txt]
 
 - ``seq06``: the real KITTI odometry seq 06 frames 0-50 in ../shared/data/kitti_odometry, the
-  devkit rule with segment lengths 5, 10, 20, 30, 40, 50 m starting at every frame (libviso2:
-  1.04 %; target <= 0.75 % at <= 30 ms median per frame). PNG decoding is excluded; time is the CPU
+  devkit rule with segment lengths 5, 10, 20, 30, 40, 50 m starting at every frame (target
+  <= 0.75 % at <= 30 ms median per frame). ``libviso2`` beside it is libviso2's figure by the same
+  rule: measured from ``--libviso2-poses`` (a KITTI pose file that libviso2's stereo odometry,
+  Geiger et al., "StereoScan", IV 2011, wrote for these frames), else the quoted 1.04 %, which is
+  not measured here and not comparable with the KITTI leaderboard (test sequences, 100-800 m
+  segments). PNG decoding is excluded; time is the CPU
   time of this process (``time.process_time``) with one OpenCV thread, the per-frame minimum over
   ``--repeats`` identical runs (the machine is shared), and the first run's median too.
 - ``synth``: sequences from the project's generator (``kitti_prep.synth.generate("odometry", ...)``,
@@ -74,7 +79,30 @@ def timing(times):
             "ms_mean_best_of_repeats": round(1000 * float(per_frame.min(0).mean()), 2)}
 
 
-def bench_seq06(repeats: int) -> dict:
+LIBVISO2_QUOTED_T_ERR_PCT = 1.04
+"""libviso2 on seq 06 frames 0-50 by the short-segment rule: a quoted figure (in the README since
+the VO work), not measured by this script."""
+
+
+def libviso2_figure(poses_file: str | None, gt: np.ndarray) -> dict:
+    """libviso2's translation error on the seq 06 frames: measured from its pose file, or quoted."""
+    if poses_file is None:
+        return {"t_err_pct": LIBVISO2_QUOTED_T_ERR_PCT, "measured": False,
+                "source": "quoted (libviso2 on these frames, this rule; pass --libviso2-poses "
+                          "to measure it)"}
+    from kitti_prep.odometry.metric import SHORT_LENGTHS, evaluate_trajectory
+    from kitti_prep.odometry.trajectory import read_trajectory
+
+    est, _ = read_trajectory(poses_file)
+    if len(est) < len(gt):
+        raise SystemExit(f"{poses_file} has {len(est)} poses, seq 06 frames 0-{len(gt) - 1} need "
+                         f"{len(gt)}")
+    m = evaluate_trajectory(gt, est[:len(gt)], lengths=SHORT_LENGTHS, step=1)
+    return {"t_err_pct": round(m.t_err_pct, 4), "r_err_deg_per_100m": round(m.r_err_deg_per_100m, 4),
+            "measured": True, "source": str(poses_file)}
+
+
+def bench_seq06(repeats: int, libviso2_poses: str | None = None) -> dict:
     from kitti_prep.io.images import read_gray
     from kitti_prep.io.odometry import sequences
     from kitti_prep.odometry.metric import SHORT_LENGTHS
@@ -87,7 +115,8 @@ def bench_seq06(repeats: int) -> dict:
     out = {"frames": len(lefts), "rule": "lengths 5,10,20,30,40,50 m, every frame"}
     out.update(score(gt, motions, SHORT_LENGTHS, 1))
     out.update(timing(times))
-    out["target"] = {"t_err_pct": 0.75, "ms_median": 30.0, "libviso2_t_err_pct": 1.04}
+    out["target"] = {"t_err_pct": 0.75, "ms_median": 30.0}
+    out["libviso2"] = libviso2_figure(libviso2_poses, gt)
     out["met"] = bool(out["t_err_pct"] <= 0.75 and out["ms_median_best_of_repeats"] <= 30.0)
     return out
 
@@ -184,10 +213,13 @@ def main() -> int:
     ap.add_argument("--synth-sequences", type=int, default=3)
     ap.add_argument("--synth-root", help="use (or write) the synthetic odometry tree here")
     ap.add_argument("--no-synth", action="store_true")
+    ap.add_argument("--libviso2-poses", metavar="FILE",
+                    help="KITTI pose file written by libviso2 for seq 06 (frames 0-50 at least): "
+                         "score it by the same rule instead of quoting 1.04 %%")
     ap.add_argument("--corridor-frames", type=int, default=40)
     args = ap.parse_args()
     cv2.setNumThreads(1)
-    out = {"opencv": cv2.__version__, "threads": 1, "seq06": bench_seq06(args.repeats),
+    out = {"opencv": cv2.__version__, "threads": 1, "seq06": bench_seq06(args.repeats, args.libviso2_poses),
            "seq06_fast": bench_seq06_fast()}
     if not args.no_synth:
         out["synth"] = bench_synth(args.synth_frames, args.synth_sequences, args.synth_root)

@@ -7,7 +7,6 @@ import cv2
 import numpy as np
 import pytest
 
-from kitti_prep.adapters.monodepth2 import KittiPrepMonoDataset, read_split
 from kitti_prep.cli import main
 from kitti_prep.errors import ConfigError
 from kitti_prep.export import export
@@ -102,7 +101,10 @@ def test_sfmlearner_scene_folders_never_span_a_gap():
     assert _run_groups(keys) == [["a/0000000005", "a/0000000006"], ["a/0000000009"], ["b/0000000001"]]
 
 
+@pytest.mark.train
 def test_monodepth2_export_lines_load_in_the_adapter(build96, tmp_path):
+    from kitti_prep.adapters.monodepth2 import KittiPrepMonoDataset, read_split
+
     report = export(build96, tmp_path / "md2", "monodepth2")
     lines = read_split(tmp_path / "md2" / "val_files.txt")
     assert report.val == len(lines) == 2 * len(ShardDataset(build96))

@@ -9,8 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-torch = pytest.importorskip("torch")  # the [maskrcnn] extra; .ci installs it
-pytest.importorskip("torchvision")
+torch = pytest.importorskip("torch", reason="needs the [maskrcnn] extra: pip install 'kitti-prep[maskrcnn]'")
+pytest.importorskip("torchvision", reason="needs the [maskrcnn] extra: pip install 'kitti-prep[maskrcnn]'")
 
 from kitti_prep.cli import main  # noqa: E402
 from kitti_prep.errors import ConfigError, DataLayoutError, MaskError  # noqa: E402

@@ -22,8 +22,8 @@ def _reference_cases():
 
     path = (Path(__file__).resolve().parents[2].parent / "shared" / "data" / "kitti_odometry_eval"
             / "reference_metrics.json")
-    if not path.is_file():
-        return [pytest.param(None, None, None, None, marks=pytest.mark.skip(reason=f"{path} missing"))]
+    if not path.is_file():  # fails in the test: missing shared data must not skip quietly
+        return [pytest.param(None, None, None, path, id="reference_metrics.json-missing")]
     ref = json.loads(path.read_text())
     cases = []
     for key, per_seq in ref.items():
@@ -35,6 +35,9 @@ def _reference_cases():
 
 @pytest.mark.parametrize("example,align,seq,figures", _reference_cases())
 def test_metric_reproduces_kitti_odom_eval(shared_data, example, align, seq, figures):
+    if example is None:
+        pytest.fail(f"kitti-odom-eval reference figures not found at {figures} "
+                    "(expected ../shared/data/kitti_odometry_eval/reference_metrics.json)")
     base = shared_data / "kitti_odometry_eval"
     gt, _ = read_trajectory(base / "gt_poses" / f"{seq}.txt")
     est, ids = read_trajectory(base / "results" / example / f"{seq}.txt")

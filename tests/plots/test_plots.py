@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-pytest.importorskip("matplotlib")
+pytest.importorskip("matplotlib", reason="needs the [plot] extra: pip install 'kitti-prep[plot]'")
 
 from kitti_prep.cli import main  # noqa: E402
 from kitti_prep.errors import CorruptFileError, DataLayoutError, ShapeError  # noqa: E402

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import os
+import sys
 
 import pytest
 
@@ -14,8 +15,6 @@ from kitti_prep.cli import main
 from kitti_prep.config import load_pipeline
 from kitti_prep.errors import ConfigError, CorruptFileError, TaskError
 from kitti_prep.executors import FAULT_ENV, make_executor, run_tasks
-
-pytest.importorskip("dask.distributed")
 
 
 def _config(path):
@@ -57,6 +56,7 @@ def dask_cluster(fault_marker):
     cluster.close()
 
 
+@pytest.mark.dask
 def test_run_tasks_dask_local_cluster_equals_in_process_build(odo_tree, odo_pipeline, reference,
                                                               tmp_path):
     out = tmp_path / "dask"
@@ -67,6 +67,7 @@ def test_run_tasks_dask_local_cluster_equals_in_process_build(odo_tree, odo_pipe
     assert leftovers(out) == []
 
 
+@pytest.mark.dask
 def test_run_tasks_dask_scheduler_address_equals_in_process_build(odo_tree, odo_pipeline,
                                                                   reference, dask_cluster,
                                                                   tmp_path):
@@ -78,6 +79,7 @@ def test_run_tasks_dask_scheduler_address_equals_in_process_build(odo_tree, odo_
     assert leftovers(out) == []
 
 
+@pytest.mark.dask
 def test_run_tasks_dask_worker_killed_mid_task_is_rerun(odo_tree, odo_pipeline, reference,
                                                         dask_cluster, armed, tmp_path):
     out = tmp_path / "killed"
@@ -203,12 +205,14 @@ def test_make_executor_unknown_kind():
             pass
 
 
+@pytest.mark.dask
 def test_make_executor_malformed_scheduler_address():
     with pytest.raises(ConfigError, match="must look like tcp://HOST:PORT"):
         with make_executor("dask", 1, "localhost:8786"):
             pass
 
 
+@pytest.mark.dask
 def test_make_executor_unreachable_scheduler_is_one_line(monkeypatch, odo_tree, tmp_path, capsys):
     monkeypatch.setattr(executors, "SCHEDULER_TIMEOUT", "1s")
     code = main(cli_args(odo_tree, tmp_path / "out", "--executor", "dask", "--scheduler",
@@ -222,3 +226,10 @@ def test_fault_hook_rejects_a_malformed_spec(monkeypatch):
     monkeypatch.setenv(FAULT_ENV, "three:")
     with pytest.raises(ConfigError, match="must be 'N:MARKER_PATH'"):
         executors._fault_hook()
+
+
+def test_make_executor_dask_without_the_extra_names_it(monkeypatch):
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)  # import fails as if missing
+    with pytest.raises(ConfigError, match=r"needs the \[dask\] extra"):
+        with make_executor("dask", 1):
+            pass

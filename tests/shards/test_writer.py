@@ -99,10 +99,9 @@ def test_writer_compresses_instances_when_images_are_raw(tmp_path):
         assert f.attrs["compression"] == "none"
 
 
-@pytest.mark.parametrize("codec", ["lzf", "blosc-lz4", "blosc-zstd"])
+@pytest.mark.parametrize("codec", ["lzf", pytest.param("blosc-lz4", marks=pytest.mark.blosc),
+                                   pytest.param("blosc-zstd", marks=pytest.mark.blosc)])
 def test_writer_optional_codecs_round_trip(tmp_path, codec):
-    import hdf5plugin  # noqa: F401
-
     trips = make_triplets(make_frames("seq", 4))
     write_shard(tmp_path / "s.h5", trips, compression=codec)
     samples = _read_all(tmp_path / "s.h5")
@@ -329,7 +328,9 @@ def test_blosc_without_hdf5plugin_is_a_clear_error(tmp_path, monkeypatch):
 
     from kitti_prep.shards import open_shard
 
-    write_shard(tmp_path / "s.h5", make_triplets(make_frames("seq", 3)), compression="blosc-lz4")
+    write_shard(tmp_path / "s.h5", make_triplets(make_frames("seq", 3)))
+    with h5py.File(tmp_path / "s.h5", "r+") as f:  # as a Blosc shard records its codec
+        f.attrs["compression"] = "blosc-lz4"
     monkeypatch.setitem(sys.modules, "hdf5plugin", None)  # import hdf5plugin now fails
     with pytest.raises(ConfigError, match="'blosc-zstd' needs hdf5plugin"):
         ShardWriter(tmp_path / "t.h5", attrs=ATTRS, compression="blosc-zstd")

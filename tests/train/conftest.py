@@ -2,7 +2,7 @@
 
 import pytest
 
-torch = pytest.importorskip("torch")
+torch = pytest.importorskip("torch", reason="needs the [train] extra: pip install 'kitti-prep[train]'")
 
 
 @pytest.fixture(autouse=True, scope="session")

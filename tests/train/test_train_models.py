@@ -118,7 +118,7 @@ def test_matrix_to_motion_inverts_motion_to_matrix():
 
 
 def test_encoder_loads_torchvision_weights(tmp_path):
-    torchvision = pytest.importorskip("torchvision")
+    torchvision = pytest.importorskip("torchvision", reason="needs the [maskrcnn] extra: pip install 'kitti-prep[maskrcnn]'")
     from kitti_prep.errors import CheckpointError
     from kitti_prep.train.resnet import load_encoder_weights
 
