@@ -149,6 +149,17 @@ def read_tracking_labels(path: str | Path, keep_dont_care: bool = True) -> list[
     return out
 
 
+def format_tracking_label(label: TrackingLabel) -> str:
+    """One ``label_02`` text line (no newline) of ``label``: the 17 columns, floats with 6
+    decimals, and the score as an 18th column when it is not None. :func:`read_tracking_labels`
+    reads it back."""
+    nums = [label.alpha, *label.bbox, *label.dimensions, *label.location, label.rotation_y]
+    if label.score is not None:
+        nums.append(label.score)
+    return (f"{label.frame} {label.track_id} {label.type} {label.truncated:.6f} {label.occluded} "
+            + " ".join(f"{float(v):.6f}" for v in nums))
+
+
 def labels_by_frame(labels: list[TrackingLabel]) -> dict[int, list[TrackingLabel]]:
     """Group labels by frame index."""
     out: dict[int, list[TrackingLabel]] = {}

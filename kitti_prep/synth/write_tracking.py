@@ -37,7 +37,6 @@ frame in which at least one pixel of it is visible in image_02:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -48,6 +47,7 @@ from kitti_prep.geometry.se3 import invert
 from kitti_prep.io.calib import write_calib_file
 from kitti_prep.io.images import write_png
 from kitti_prep.io._text import write_text_atomic
+from kitti_prep.io.tracking import TrackingLabel, format_tracking_label
 from kitti_prep.synth import rig as rg
 from kitti_prep.synth.scene import World
 from kitti_prep.synth.sequence import RenderedFrame
@@ -59,28 +59,6 @@ OCCLUSION_LEVELS = (0.75, 0.4)
 """Visible fractions at or above which ``occluded`` is 0, then 1 (else 2)."""
 NEAR = 0.1
 _SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], np.float64)
-
-
-@dataclass(frozen=True)
-class LabelRow:
-    """One label row (fields as :class:`kitti_prep.io.tracking.TrackingLabel`)."""
-
-    frame: int
-    track_id: int
-    type: str
-    truncated: float
-    occluded: int
-    alpha: float
-    bbox: tuple[float, float, float, float]
-    dimensions: tuple[float, float, float]
-    location: tuple[float, float, float]
-    rotation_y: float
-
-    def line(self) -> str:
-        """The 17-column text line (no newline)."""
-        nums = [self.alpha, *self.bbox, *self.dimensions, *self.location, self.rotation_y]
-        return (f"{self.frame} {self.track_id} {self.type} {self.truncated:.6f} {self.occluded} "
-                + " ".join(f"{v:.6f}" for v in nums))
 
 
 def tracking_calib_dict(rig: rg.Rig) -> dict[str, object]:
@@ -113,7 +91,7 @@ def _truncation(corners_cam2: np.ndarray, K: np.ndarray, size: tuple[int, int]) 
 
 
 def frame_labels(world: World, rig: rg.Rig, frame: RenderedFrame,
-                 part_object: np.ndarray | None = None) -> list[LabelRow]:
+                 part_object: np.ndarray | None = None) -> list[TrackingLabel]:
     """Label rows of one rendered frame (see the module docstring for every field).
 
     Args:
@@ -166,10 +144,10 @@ def frame_labels(world: World, rig: rg.Rig, frame: RenderedFrame,
         else:
             f = visible / outline
             occluded = 0 if f >= OCCLUSION_LEVELS[0] else 1 if f >= OCCLUSION_LEVELS[1] else 2
-        rows.append(LabelRow(frame=frame.index, track_id=obj.id, type=kind, truncated=truncated,
-                             occluded=occluded, alpha=alpha, bbox=bbox,
-                             dimensions=(float(h), float(w), float(l)),
-                             location=tuple(float(v) for v in location), rotation_y=ry))
+        rows.append(TrackingLabel(frame=frame.index, track_id=obj.id, type=kind,
+                                  truncated=truncated, occluded=occluded, alpha=alpha,
+                                  bbox=np.array(bbox), dimensions=np.array([h, w, l], np.float64),
+                                  location=np.asarray(location, np.float64), rotation_y=ry))
     return rows
 
 
@@ -211,5 +189,5 @@ class TrackingWriter:
         ctx["rows"] += frame_labels(ctx["world"], self.rig, frame, ctx["part_object"])
 
     def end_sequence(self, ctx: dict, gt) -> None:
-        text = "".join(row.line() + "\n" for row in ctx["rows"])
+        text = "".join(format_tracking_label(row) + "\n" for row in ctx["rows"])
         write_text_atomic(self.base / "label_02" / f"{ctx['name']}.txt", text)
