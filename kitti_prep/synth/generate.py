@@ -167,62 +167,22 @@ def generate(split: str, out: str | os.PathLike, *, seed: int = 0, frames: int |
     out = Path(out)
     _prepare_out(out, overwrite)
     rig = make_rig((int(size[0]), int(size[1])))
-    if split == "flow2015":
-        n_test = max(1, n_seq // 4) if testing is None else int(testing)
-        if n_test < 0:
-            raise ConfigError(f"testing scenes must be >= 0, got {n_test}")
-        writer = Flow2015Writer(out, rig, n_seq, n_test)
-    else:
-        writer = WRITERS[split](out, rig, n_seq)
+    writer = _make_writer(split, out, rig, n_seq, testing)
     writer.write_static()
     bank = TextureBank(seed)
     report = SynthReport(split=split, out=str(out), seed=int(seed), frames=n_frames)
     masks = mk.MaskSet(rig.size, mask_noise, seed)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        total = sum(len(writer.frame_indices(n_frames, k)) for k in range(len(writer.sequence_names())))
-        bar = tqdm(total=total, desc=f"synth {split}", unit="frame", leave=False)
+    bar = _progress_bar(progress, writer, n_frames, split)
     render_cpu = mask_cpu = 0.0
     n_rendered = 0
     for k, name in enumerate(writer.sequence_names()):
-        indices = writer.frame_indices(n_frames, k)
-        n_rendered += len(indices)
-        world_seq, time_seq, sensor_seq, mask_seq = np.random.SeedSequence(
-            [int(seed), _SPLIT_CODE[split], k]).spawn(4)
-        times = writer.times(np.random.default_rng(time_seq), indices)
-        world = make_world(np.random.default_rng(world_seq), float(times[-1]) + 1.0)
-        ctx = writer.begin_sequence(k, world, times)
-        image_paths = {i: writer.left_images(k, i)[0] for i in indices}
-        gtw = SequenceGTWriter(out, split, name, world, rig, int(seed), image_paths)
-        categories = {o.id: o.category for o in world.objects}
-        mask_rngs = mask_seq.spawn(len(indices))
-        frames_iter = render_sequence(world, bank, rig, indices, times, writer.cams, sensor_seq, sensor_noise)
-        t0 = time.process_time()
-        for j, frame in enumerate(frames_iter):
-            writer.write_frame(ctx, frame)
-            gtw.add(frame, writer.timestamp_ns(ctx, frame.time))
-            t1 = time.process_time()
-            render_cpu += t1 - t0
-            obj_ids = world.part_object()[frame.part]
-            clean = mk.clean_detections(obj_ids, categories)
-            noisy = mk.noisy_detections(clean, frame.outline_area, float(mask_noise),
-                                        np.random.default_rng(mask_rngs[j]))
-            rels = writer.left_images(k, frame.index)
-            masks.add(rels, clean, noisy, name, frame.index)
-            present = {d.object_id for d in noisy}
-            report.missed += len(rels) * sum(1 for d in clean if d.object_id not in present)
-            report.spurious += len(rels) * sum(1 for d in noisy if d.object_id < 0)
-            report.images += len(frame.images)
-            mask_cpu += time.process_time() - t1
-            if bar is not None:
-                bar.update(1)
-            t0 = time.process_time()
-        gtw.close()
-        writer.end_sequence(ctx, SequenceGT(gtw.folder))
-        report.sequences.append(name)
-        report.sequence_frames.append(len(indices))
+        seq_render, seq_mask, n = _generate_sequence(
+            writer, k, name, split=split, out=out, rig=rig, seed=seed, n_frames=n_frames,
+            bank=bank, masks=masks, report=report, mask_noise=float(mask_noise),
+            sensor_noise=sensor_noise, bar=bar)
+        render_cpu += seq_render
+        mask_cpu += seq_mask
+        n_rendered += n
     if bar is not None:
         bar.close()
     masks.write(out, out / GT_DIR / split)
@@ -234,3 +194,78 @@ def generate(split: str, out: str | os.PathLike, *, seed: int = 0, frames: int |
     report.per_frame_cpu_s = render_cpu / max(n_rendered, 1)
     report.files = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file())
     return report
+
+
+def _make_writer(split: str, out: Path, rig, n_seq: int, testing: int | None):
+    """The layout writer of ``split`` (flow2015 also gets its testing scene count)."""
+    if split == "flow2015":
+        n_test = max(1, n_seq // 4) if testing is None else int(testing)
+        if n_test < 0:
+            raise ConfigError(f"testing scenes must be >= 0, got {n_test}")
+        return Flow2015Writer(out, rig, n_seq, n_test)
+    return WRITERS[split](out, rig, n_seq)
+
+
+def _progress_bar(progress: bool, writer, n_frames: int, split: str):
+    """A tqdm bar over every frame of every sequence, or None without ``progress``."""
+    if not progress:
+        return None
+    from tqdm import tqdm
+
+    total = sum(len(writer.frame_indices(n_frames, k)) for k in range(len(writer.sequence_names())))
+    return tqdm(total=total, desc=f"synth {split}", unit="frame", leave=False)
+
+
+def _generate_sequence(writer, k: int, name: str, *, split: str, out: Path, rig, seed: int,
+                       n_frames: int, bank: TextureBank, masks: mk.MaskSet, report: SynthReport,
+                       mask_noise: float, sensor_noise: bool, bar) -> tuple[float, float, int]:
+    """Render sequence ``k`` and write its frames, ground truth and masks.
+
+    Returns:
+        ``(render_cpu_s, mask_cpu_s, frames)``: CPU seconds of rendering and writing, of the
+        masks, and the number of frames rendered.
+    """
+    indices = writer.frame_indices(n_frames, k)
+    world_seq, time_seq, sensor_seq, mask_seq = np.random.SeedSequence(
+        [int(seed), _SPLIT_CODE[split], k]).spawn(4)
+    times = writer.times(np.random.default_rng(time_seq), indices)
+    world = make_world(np.random.default_rng(world_seq), float(times[-1]) + 1.0)
+    ctx = writer.begin_sequence(k, world, times)
+    image_paths = {i: writer.left_images(k, i)[0] for i in indices}
+    gtw = SequenceGTWriter(out, split, name, world, rig, int(seed), image_paths)
+    categories = {o.id: o.category for o in world.objects}
+    mask_rngs = mask_seq.spawn(len(indices))
+    frames_iter = render_sequence(world, bank, rig, indices, times, writer.cams, sensor_seq, sensor_noise)
+    render_cpu = mask_cpu = 0.0
+    t0 = time.process_time()
+    for j, frame in enumerate(frames_iter):
+        writer.write_frame(ctx, frame)
+        gtw.add(frame, writer.timestamp_ns(ctx, frame.time))
+        t1 = time.process_time()
+        render_cpu += t1 - t0
+        _add_masks(masks, report, writer, k, name, frame, world.part_object(), categories,
+                   mask_noise, np.random.default_rng(mask_rngs[j]))
+        mask_cpu += time.process_time() - t1
+        if bar is not None:
+            bar.update(1)
+        t0 = time.process_time()
+    gtw.close()
+    writer.end_sequence(ctx, SequenceGT(gtw.folder))
+    report.sequences.append(name)
+    report.sequence_frames.append(len(indices))
+    return render_cpu, mask_cpu, len(indices)
+
+
+def _add_masks(masks: mk.MaskSet, report: SynthReport, writer, k: int, name: str, frame,
+               part_object: np.ndarray, categories: dict[int, int], mask_noise: float,
+               rng: np.random.Generator) -> None:
+    """Add one frame's clean and noisy detections to ``masks`` and count them in ``report``."""
+    obj_ids = part_object[frame.part]
+    clean = mk.clean_detections(obj_ids, categories)
+    noisy = mk.noisy_detections(clean, frame.outline_area, mask_noise, rng)
+    rels = writer.left_images(k, frame.index)
+    masks.add(rels, clean, noisy, name, frame.index)
+    present = {d.object_id for d in noisy}
+    report.missed += len(rels) * sum(1 for d in clean if d.object_id not in present)
+    report.spurious += len(rels) * sum(1 for d in noisy if d.object_id < 0)
+    report.images += len(frame.images)

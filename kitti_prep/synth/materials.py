@@ -104,32 +104,57 @@ def box_albedo(bank: TextureBank, mat: Material, half: np.ndarray, p: np.ndarray
     hb = half[b_idx].astype(F32)
     vertical = axis != 2
     k = mat.kind
-    tile = mat.tile
     if k in ("facade", "wall"):
-        tex = bank.sample("blocks", tile, a, b, 0.01, fp)
-        shade = 1 + F32(0.14) * tex
-        col = _rgb(mat.colour, shade)
-        if k == "facade":
-            wx, wz, fa, fb = mat.params
-            win = periodic_coverage(a + F32(wx * fa / 2), wx, wx * fa, fp) * periodic_coverage(
-                b - F32(0.9) + F32(wz * fb / 2), wz, wz * fb, fp)
-            win *= (b > F32(1.0)) & vertical & (a > F32(0.6)) & (a < 2 * ha - F32(0.6))
-            glass = _rgb((0.18, 0.22, 0.28), 1 - F32(0.25) * tex)
-            col = col + (glass - col) * win[:, None]
-            door = coverage(b - F32(1.1), 1.1, fp) * periodic_coverage(a, 13.0, 1.4, fp) * vertical
-            col = _mix(col, (0.25, 0.18, 0.12), door)
-        roof = ~vertical
-        col[roof] = _rgb((0.3, 0.3, 0.32), 1 + F32(0.2) * tex[roof])
-        return col
+        return _building_albedo(bank, mat, a, b, ha, vertical, fp)
     if k in ("pole", "sign", "trunk", "canopy", "cloth", "skin"):
-        amount = {"pole": 0.12, "sign": 0.05, "trunk": 0.35, "canopy": 0.45, "cloth": 0.2, "skin": 0.08}[k]
-        tex = bank.sample("blocks" if k in ("trunk", "canopy") else "smooth", tile, a, b, 0.01, fp)
-        col = _rgb(mat.colour, 1 + F32(amount) * tex)
-        if k == "sign":
-            border = 1 - coverage(a - ha, ha - F32(0.05), fp) * coverage(b - hb, hb - F32(0.05), fp)
-            col = _mix(col, (0.95, 0.95, 0.95), border * (axis == 0))
-        return col
-    # vehicles
+        return _plain_albedo(bank, mat, a, b, ha, hb, axis, fp)
+    return _vehicle_albedo(bank, mat, half, a, b, ha, hb, axis, sign, vertical, fp)
+
+
+def _building_albedo(bank: TextureBank, mat: Material, a: np.ndarray, b: np.ndarray, ha,
+                     vertical: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """Facades (windows, doors) and walls: block texture, grey roofs. ``a``, ``b``: face
+    coordinates from the face's corner (metres); ``ha``: half extent along ``a``."""
+    k = mat.kind
+    tile = mat.tile
+    tex = bank.sample("blocks", tile, a, b, 0.01, fp)
+    shade = 1 + F32(0.14) * tex
+    col = _rgb(mat.colour, shade)
+    if k == "facade":
+        wx, wz, fa, fb = mat.params
+        win = periodic_coverage(a + F32(wx * fa / 2), wx, wx * fa, fp) * periodic_coverage(
+            b - F32(0.9) + F32(wz * fb / 2), wz, wz * fb, fp)
+        win *= (b > F32(1.0)) & vertical & (a > F32(0.6)) & (a < 2 * ha - F32(0.6))
+        glass = _rgb((0.18, 0.22, 0.28), 1 - F32(0.25) * tex)
+        col = col + (glass - col) * win[:, None]
+        door = coverage(b - F32(1.1), 1.1, fp) * periodic_coverage(a, 13.0, 1.4, fp) * vertical
+        col = _mix(col, (0.25, 0.18, 0.12), door)
+    roof = ~vertical
+    col[roof] = _rgb((0.3, 0.3, 0.32), 1 + F32(0.2) * tex[roof])
+    return col
+
+
+def _plain_albedo(bank: TextureBank, mat: Material, a: np.ndarray, b: np.ndarray, ha, hb,
+                  axis: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """Poles, signs (with a white border on their faces), trunks, canopies, cloth and skin."""
+    k = mat.kind
+    tile = mat.tile
+    amount = {"pole": 0.12, "sign": 0.05, "trunk": 0.35, "canopy": 0.45, "cloth": 0.2, "skin": 0.08}[k]
+    tex = bank.sample("blocks" if k in ("trunk", "canopy") else "smooth", tile, a, b, 0.01, fp)
+    col = _rgb(mat.colour, 1 + F32(amount) * tex)
+    if k == "sign":
+        border = 1 - coverage(a - ha, ha - F32(0.05), fp) * coverage(b - hb, hb - F32(0.05), fp)
+        col = _mix(col, (0.95, 0.95, 0.95), border * (axis == 0))
+    return col
+
+
+def _vehicle_albedo(bank: TextureBank, mat: Material, half: np.ndarray, a: np.ndarray,
+                    b: np.ndarray, ha, hb, axis: np.ndarray, sign: np.ndarray,
+                    vertical: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """Vehicle parts: wheels, doors, lamps and plates of car bodies; bus, cab and cargo
+    windows and stripes; cabin glass."""
+    k = mat.kind
+    tile = mat.tile
     tex = bank.sample("smooth", tile, a, b, 0.01, fp)
     col = _rgb(mat.colour, 1 + F32(0.06) * tex)
     side = axis == 1

@@ -201,7 +201,18 @@ def _objects(rng, road: rd.Road, duration: float, travel: float, ego_lane: int, 
     def vcat():
         return int(rng.choice([3, 3, 3, 3, 3, 6, 8]))
 
-    # parked cars on both sides
+    _parked_cars(rng, add, road, travel)
+    _cars_ahead(rng, add, vcat, road, duration, ego_lane, lane_change, v_top)
+    _overtaking_car(rng, add, vcat, road, duration, ego_lane, ego, lane_change, v_top)
+    _oncoming_cars(rng, add, vcat, road, duration, ego)
+    _crossing_cars(rng, add, vcat, road, duration, ego)
+    _pulling_out_car(rng, add, road, duration, ego_lane, ego, lane_change)
+    _pedestrians(rng, add, road, duration, travel)
+    return objs
+
+
+def _parked_cars(rng, add, road: rd.Road, travel: float) -> None:
+    """Parked cars on both sides of the road, in gaps away from the intersection."""
     for side in (-1.0, 1.0):
         s = -15.0 + rng.uniform(0, 8)
         while s < travel + 120.0:
@@ -210,7 +221,11 @@ def _objects(rng, road: rd.Road, duration: float, travel: float, ego_lane: int, 
                 yaw = float(th[0]) + (0.0 if side < 0 else np.pi) + rng.uniform(-0.04, 0.04)
                 add(3, "parked", Fixed(pose_from(float(x[0]), float(y[0]), 0.0, yaw)).pose)
             s += float(rng.uniform(5.5, 9.0))
-    # a car ahead in the ego's lane or the neighbour lane, faster than the ego when the ego uses that lane
+
+
+def _cars_ahead(rng, add, vcat, road: rd.Road, duration: float, ego_lane: int,
+                lane_change: bool, v_top: float) -> None:
+    """One or two cars ahead in the ego's lane or the neighbour lane, faster than the ego when it uses that lane."""
     for _ in range(int(rng.integers(1, 3))):
         lane = int(rng.choice([-1, -2]))
         if lane == ego_lane or lane_change:
@@ -220,7 +235,11 @@ def _objects(rng, road: rd.Road, duration: float, travel: float, ego_lane: int, 
         prof = SpeedProfile((0.0, duration), (v, v + rng.uniform(0.0, 2.0)))
         add(vcat(), "ahead", LaneMotion(road, prof, float(rng.uniform(12.0, 45.0)), 1.0, rd.lane_centre(lane),
                                         phase=float(rng.uniform(0, 6))).pose)
-    # overtaking: starts behind the ego in the neighbour lane (left of it when it can), faster
+
+
+def _overtaking_car(rng, add, vcat, road: rd.Road, duration: float, ego_lane: int,
+                    ego: SpeedProfile, lane_change: bool, v_top: float) -> None:
+    """Maybe a car that starts behind the ego in the neighbour lane and overtakes it."""
     if not lane_change and rng.uniform() < 0.75:
         lane = -1 if ego_lane == -2 else -2
         v = float(max(v_top, 3.0) + rng.uniform(3.0, 6.0))
@@ -228,14 +247,20 @@ def _objects(rng, road: rd.Road, duration: float, travel: float, ego_lane: int, 
         prof = SpeedProfile((0.0, duration), (v, v))
         add(int(rng.choice([3, 3, 3, 8])), "overtaking",
             LaneMotion(road, prof, s0, 1.0, rd.lane_centre(lane), phase=float(rng.uniform(0, 6))).pose)
-    # oncoming traffic
+
+
+def _oncoming_cars(rng, add, vcat, road: rd.Road, duration: float, ego: SpeedProfile) -> None:
+    """One to three oncoming vehicles in the opposite lanes."""
     for _ in range(int(rng.integers(1, 4))):
         v = float(rng.uniform(6.0, 14.0))
         prof = SpeedProfile((0.0, duration), (v, v + rng.uniform(-1.5, 1.5)))
         s0 = float(rng.uniform(30.0, 40.0 + (v + ego.speed(0.0)) * duration))
         add(vcat(), "oncoming", LaneMotion(road, prof, s0, -1.0, rd.lane_centre(int(rng.choice([1, 2]))),
                                            phase=float(rng.uniform(0, 6))).pose)
-    # crossing traffic at the intersection, timed to pass while the ego is not in it
+
+
+def _crossing_cars(rng, add, vcat, road: rd.Road, duration: float, ego: SpeedProfile) -> None:
+    """Crossing traffic at the intersection, timed to pass while the ego is not in it."""
     if road.crossing_s is not None:
         t_grid = np.linspace(-2.0, duration + 60.0, 2000)
         ego_s = np.array([ego.distance(float(t)) for t in t_grid])
@@ -253,7 +278,11 @@ def _objects(rng, road: rd.Road, duration: float, travel: float, ego_lane: int, 
             prof = SpeedProfile((0.0, duration), (v, v))
             add(vcat(), "crossing", CrossMotion(road, prof, u0, direction, lane,
                                                 phase=float(rng.uniform(0, 6))).pose)
-    # a parked car pulling out into the ego side's outer lane ahead (when the ego is in the inner one)
+
+
+def _pulling_out_car(rng, add, road: rd.Road, duration: float, ego_lane: int, ego: SpeedProfile,
+                     lane_change: bool) -> None:
+    """Maybe a parked car that pulls out into the outer lane ahead of an ego in the inner one."""
     if ego_lane == -1 and not lane_change and rng.uniform() < 0.6:
         t0 = float(rng.uniform(0.0, 0.5) * duration)
         v_max = max(ego.speeds) + float(rng.uniform(1.0, 3.0))
@@ -261,7 +290,10 @@ def _objects(rng, road: rd.Road, duration: float, travel: float, ego_lane: int, 
         s0 = float(ego.distance(t0) + rng.uniform(18.0, 35.0))
         add(3, "pulling_out", LaneMotion(road, prof, s0, 1.0, -rd.PARKING_L, rd.lane_centre(-2),
                                          t_change=t0 + 0.5, change_time=3.5, phase=1.0).pose)
-    # pedestrians: walking on the sidewalks, one may cross the road
+
+
+def _pedestrians(rng, add, road: rd.Road, duration: float, travel: float) -> None:
+    """Pedestrians walking on the sidewalks; maybe one crossing at the zebra, away from the ego side."""
     for _ in range(int(rng.integers(2, 6))):
         side = float(rng.choice([-1.0, 1.0]))
         h = float(rng.uniform(1.55, 1.9))
@@ -278,8 +310,6 @@ def _objects(rng, road: rd.Road, duration: float, travel: float, ego_lane: int, 
         prof = SpeedProfile((0.0, duration), (v, v))
         cross = CrossMotion(road, prof, float(rng.uniform(0.3, 3.0)), 1.0, -road.crossing_width / 2 - 3.0)
         add(1, "crossing", cross.pose, person_parts(rng, h), WalkCycle(h, v, 0.3))
-    return objs
-
 
 def make_crossing_world(rng: np.random.Generator, duration: float, *, fx: float = 721.5377,
                         frame_dt: float = 0.1036, speed_px: tuple[float, float] = (40.0, 70.0),
