@@ -82,18 +82,11 @@ def make_data(work: Path, cfg: dict, keep: bool) -> dict[str, Path]:
 
 
 def save_untrained(path: Path, model) -> None:
-    """A checkpoint of freshly initialised networks (the "untrained" row)."""
-    from dataclasses import asdict
+    """A checkpoint of freshly initialised networks (the "untrained" row), seeded 0 as every
+    run of this benchmark starts (the tests' helper)."""
+    from tests.train.train_scene import save_untrained as save
 
-    import torch
-
-    from kitti_prep.train.checkpoint import save_checkpoint
-
-    torch.manual_seed(0)  # the seed every run of this benchmark starts from
-    depth_net, obj_net = model.build()
-    save_checkpoint(path, {"step": 0, "stage": "depth", "model": asdict(model),
-                           "train": {}, "depth_net": depth_net.state_dict(),
-                           "objmotion_net": obj_net.state_dict(), "rng": {}})
+    save(path, model, seed=0)
 
 
 def run_stage(work: Path, name: str, paths: dict, cfg: dict, stage: str, steps: int,

@@ -103,9 +103,10 @@ def write_strips(shards: Path, root: Path) -> list[str]:
     return keys
 
 
-def throughput(ds, workers: int, samples: int, batch: int = 4) -> float:
+def throughput(ds, workers: int, samples: int, batch: int = 4,
+               count=lambda b: len(b["key"])) -> float:
     """Samples per second of one long shuffled epoch (as in training: one sampler, workers
-    started once), timed after two warm-up batches."""
+    started once), timed after two warm-up batches; ``count(batch)`` is a batch's sample count."""
     g = torch.Generator().manual_seed(0)
     sampler = RandomSampler(ds, replacement=True, num_samples=samples + 2 * batch, generator=g)
     loader = DataLoader(ds, batch_size=batch, sampler=sampler, num_workers=workers,
@@ -115,11 +116,12 @@ def throughput(ds, workers: int, samples: int, batch: int = 4) -> float:
         if j == 1:
             t0 = time.perf_counter()
         elif j > 1:
-            seen += len(b["key"])
+            seen += count(b)
     return seen / (time.perf_counter() - t0)
 
 
 def cpu_per_sample(ds, samples: int) -> float:
+    """CPU milliseconds per ``ds[i]`` in this process, after 4 warm-up reads."""
     n = len(ds)
     for i in range(min(n, 4)):
         ds[i]

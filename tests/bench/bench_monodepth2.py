@@ -29,28 +29,22 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import argparse  # noqa: E402
 import json  # noqa: E402
 import tempfile  # noqa: E402
-import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import cv2  # noqa: E402
 import torch  # noqa: E402
-from torch.utils.data import DataLoader, Dataset, RandomSampler  # noqa: E402
+from torch.utils.data import Dataset  # noqa: E402
+
+from bench_loading import cpu_per_sample  # noqa: E402  (this folder: run as a script)
+from bench_loading import throughput as loading_throughput  # noqa: E402
 
 SIZE = (192, 640)
 FRAME_IDS = [0, -1, 1, "s"]
 
 
 def throughput(ds, workers: int, samples: int, batch: int) -> float:
-    g = torch.Generator().manual_seed(0)
-    sampler = RandomSampler(ds, replacement=True, num_samples=samples + 2 * batch, generator=g)
-    loader = DataLoader(ds, batch_size=batch, sampler=sampler, num_workers=workers, drop_last=True)
-    seen, t0 = 0, None
-    for j, b in enumerate(loader):
-        if j == 1:
-            t0 = time.perf_counter()
-        elif j > 1:
-            seen += b[("color", 0, 0)].shape[0]
-    return seen / (time.perf_counter() - t0)
+    """bench_loading's throughput, counting monodepth2's batches by their colour tensor."""
+    return loading_throughput(ds, workers, samples, batch, count=lambda b: b[("color", 0, 0)].shape[0])
 
 
 class InMemory(Dataset):
@@ -65,14 +59,6 @@ class InMemory(Dataset):
     def __getitem__(self, i):
         return {k: v.clone() for k, v in self.items[i % len(self.items)].items()}
 
-
-def cpu_per_sample(ds, samples: int) -> float:
-    for i in range(4):
-        ds[i % len(ds)]
-    t = time.process_time()
-    for i in range(samples):
-        ds[i % len(ds)]
-    return (time.process_time() - t) / samples * 1e3
 
 
 def main() -> None:

@@ -16,6 +16,8 @@ import torch
 from kitti_prep.train import ModelConfig, TrainConfig, TripletDataset, train
 from kitti_prep.train.loop import load_networks
 
+from .train_scene import save_untrained
+
 NATIVE = (96, 320)
 SIZE = (64, 192)
 STEPS = 300
@@ -69,19 +71,7 @@ def test_depth_stage_learns_stereo_on_a_tiny_drive(drive, tmp_path):
     lrp = np.array([float(r["L_lrp"]) for r in rows])
     assert lrp[-30:].mean() < 0.7 * lrp[:30].mean()
     untrained = tmp_path / "untrained.pt"
-    torch.manual_seed(cfg.seed)  # the same initial weights as the run
-    _save_untrained(untrained, cfg.model)
+    save_untrained(untrained, cfg.model, seed=cfg.seed)  # the same initial weights as the run
     before = _disparity_error(untrained, root, shards)
     after = _disparity_error(result.checkpoint, root, shards)
     assert after < 0.6 * before, (before, after)
-
-
-def _save_untrained(path, model):
-    from dataclasses import asdict
-
-    from kitti_prep.train.checkpoint import save_checkpoint
-
-    depth_net, obj_net = model.build()
-    save_checkpoint(path, {"step": 0, "stage": "depth", "model": asdict(model), "train": {},
-                           "depth_net": depth_net.state_dict(),
-                           "objmotion_net": obj_net.state_dict(), "rng": {}})

@@ -153,3 +153,17 @@ class SceneDataset(torch.utils.data.Dataset):
         color = torch.tensor([rng.uniform(0.8, 1.2), rng.uniform(0.8, 1.2), 1.0, 0.0],
                              dtype=torch.float32)
         return dict(self.sample, color=color, key=f"scene/{index:010d}")
+
+
+def save_untrained(path, model, seed: int) -> None:
+    """Write a checkpoint of freshly initialised networks of ``model`` (a ModelConfig), their
+    weights drawn after ``torch.manual_seed(seed)``: the "before training" reference."""
+    from dataclasses import asdict
+
+    from kitti_prep.train.checkpoint import save_checkpoint
+
+    torch.manual_seed(seed)
+    depth_net, obj_net = model.build()
+    save_checkpoint(path, {"step": 0, "stage": "depth", "model": asdict(model), "train": {},
+                           "depth_net": depth_net.state_dict(),
+                           "objmotion_net": obj_net.state_dict(), "rng": {}})
