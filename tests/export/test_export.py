@@ -167,6 +167,7 @@ def test_export_option_errors_name_the_option(build96, tmp_path, kw, message):
         export(build96, tmp_path / "o", fmt, **args)
 
 
+@pytest.mark.train  # the monodepth2 lists use the adapter's line_of, which imports torch
 def test_export_command_prints_json(build96, tmp_path, capsys):
     assert main(["export", "--format", "monodepth2", str(build96), "--out", str(tmp_path / "m"),
                  "--sides", "l", "--json", "-q"]) == 0
