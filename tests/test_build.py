@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from fake_kitti import make_flow2015_tree, make_odometry_tree, odometry_poses
+from .fake_kitti import make_flow2015_tree, make_odometry_tree, odometry_poses
 from kitti_prep.builder import build
 from kitti_prep.planning import plan_tasks
 from kitti_prep.subsets import assign_subset

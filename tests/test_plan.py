@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from fake_kitti import make_odometry_tree
+from .fake_kitti import make_odometry_tree
 from kitti_prep.builder import build
 from kitti_prep.subsets import assign_subset
 from kitti_prep.cli import main

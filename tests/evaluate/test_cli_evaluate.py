@@ -7,7 +7,7 @@ import re
 import numpy as np
 import pytest
 
-from evalfakes import BASELINE, FX, write_preds, write_scene
+from .evalfakes import BASELINE, FX, write_preds, write_scene
 from kitti_prep.cli import main
 from kitti_prep.evaluate.boxes import Box3D, motion_between
 from kitti_prep.io.gt import write_disparity, write_flow
@@ -258,19 +258,16 @@ def test_noc_ground_truth_counts_only_non_occluded_pixels(tmp_path, capsys):
     assert "over noc GT" in capsys.readouterr().out
 
 
-def test_odometry_evaluation_is_registered_when_its_module_exists(capsys):
-    import importlib.util
-
+def test_odometry_evaluation_is_registered(capsys):
     with pytest.raises(SystemExit):
         main(["evaluate", "--help"])
-    listed = "odometry" in capsys.readouterr().out
-    assert listed == (importlib.util.find_spec("kitti_prep.commands.evaluate_odometry") is not None)
+    assert "odometry" in capsys.readouterr().out
 
 
 def test_rows_stored_at_shard_size_are_resized_with_their_intrinsics(tree, tmp_path, capsys):
     import h5py
 
-    from evalfakes import K_of
+    from .evalfakes import K_of
     from kitti_prep.geometry import scale_intrinsics
 
     pred = prediction("000000")
