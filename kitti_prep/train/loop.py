@@ -22,9 +22,13 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from kitti_prep.errors import CheckpointError, ConfigError
+from kitti_prep.train import distributed as ddp
 from kitti_prep.train.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from kitti_prep.train.data import StepSampler
 from kitti_prep.train.depth_net import DepthNet
-from kitti_prep.train.objective import LOSS_TERMS, STAGES, forward_losses, stage_weights
+from kitti_prep.train.distributed import Context, RankSampler
+from kitti_prep.train.objective import (LOSS_TERMS, STAGES, LossWeights, forward_losses,
+                                        stage_weights)
 from kitti_prep.train.objmotion_net import ObjMotionNet
 from kitti_prep.train.resnet import ENCODERS
 
@@ -128,7 +132,19 @@ class TrainResult:
     last: dict[str, float]
 
 
-def _optimizer(cfg: TrainConfig, depth_net, obj_net) -> torch.optim.Adam:
+def build_optimizer(cfg: TrainConfig, depth_net: DepthNet,
+                    obj_net: ObjMotionNet) -> torch.optim.Adam:
+    """Adam over the networks that ``cfg.stage`` trains, one named parameter group each.
+
+    Args:
+        cfg: run settings (``stage``, ``lr_depth``, ``lr_objmotion``, ``betas``).
+        depth_net, obj_net: the two networks.
+
+    Returns:
+        An Adam optimiser with a group ``"depth"`` (stages depth and joint, lr ``cfg.lr_depth``)
+        and/or ``"objmotion"`` (stages joint and objmotion, lr ``cfg.lr_objmotion``); the CSV log
+        reads the learning rates by these names.
+    """
     groups = []
     if cfg.stage in ("depth", "joint"):
         groups.append({"params": list(depth_net.parameters()), "lr": cfg.lr_depth, "name": "depth"})
@@ -138,7 +154,8 @@ def _optimizer(cfg: TrainConfig, depth_net, obj_net) -> torch.optim.Adam:
     return torch.optim.Adam(groups, betas=tuple(cfg.betas))
 
 
-def _lr(opt, name: str) -> str:
+def _lr(opt: torch.optim.Optimizer, name: str) -> str:
+    """Learning rate of the parameter group ``name`` as the log writes it ("" if absent)."""
     for g in opt.param_groups:
         if g.get("name") == name:
             return f"{g['lr']:.3g}"
@@ -171,6 +188,42 @@ def _load_weights(depth_net, obj_net, ckpt: dict, path) -> None:
                               f"(written by another kitti-prep version?): {exc}") from None
 
 
+@dataclass
+class _Run:
+    """What the steps of one :func:`train` call share, set up once by :func:`_set_up`.
+
+    Attributes:
+        cfg: run settings (``cfg.model`` is the architecture actually trained).
+        out: run folder; ``checkpoint`` is ``out/checkpoint.pt``.
+        depth_net, obj_net: the networks, on ``device``, in the stage's train/eval modes.
+        opt: the stage's optimiser (:func:`build_optimizer`).
+        weights: the stage's loss weights.
+        device: where batches go (``cuda:LOCAL_RANK`` or ``cpu``).
+        ctx: this process's place in a distributed run.
+        start: steps already done (0, or the resumed checkpoint's step).
+    """
+
+    cfg: TrainConfig
+    out: Path
+    depth_net: DepthNet
+    obj_net: ObjMotionNet
+    opt: torch.optim.Adam
+    weights: LossWeights
+    device: torch.device
+    ctx: Context
+    start: int
+
+    @property
+    def checkpoint(self) -> Path:
+        """The latest checkpoint, ``out/checkpoint.pt``."""
+        return self.out / "checkpoint.pt"
+
+    @property
+    def log(self) -> Path:
+        """The CSV log, ``out/log.csv``."""
+        return self.out / "log.csv"
+
+
 def train(dataset: Dataset, out: str | os.PathLike, cfg: TrainConfig, *, resume: bool = False,
           init: str | os.PathLike | None = None, quiet: bool = False,
           on_checkpoint=None) -> TrainResult:
@@ -182,7 +235,8 @@ def train(dataset: Dataset, out: str | os.PathLike, cfg: TrainConfig, *, resume:
 
     Args:
         dataset: a map-style dataset of samples as :class:`~kitti_prep.train.data.TripletDataset`
-            returns (it receives ``(index, seed)`` items).
+            returns (it receives the ``(index, position)`` items of
+            :class:`~kitti_prep.train.data.StepSampler`).
         out: run folder (created).
         cfg: run settings.
         resume: continue from ``out/checkpoint.pt`` (same stage and architecture).
@@ -200,83 +254,85 @@ def train(dataset: Dataset, out: str | os.PathLike, cfg: TrainConfig, *, resume:
         ConfigError: invalid settings, an empty dataset, or ``out`` holding a checkpoint without
             ``resume``. CheckpointError: a checkpoint that cannot be used.
     """
-    from kitti_prep.train import distributed as ddp
-
-    cfg.validate()
     out = Path(out)
-    ckpt_path, log_path = out / "checkpoint.pt", out / "log.csv"
-    if ckpt_path.exists() and not resume:
+    _check_request(dataset, out, cfg, resume, init)
+    run = _set_up(out, cfg, resume, init)
+    if run.ctx.main:
+        _start_run_folder(run)
+    loader = _loader(dataset, cfg, run.start, run.ctx, run.device)
+    step, last = _run_steps(run, loader, quiet, on_checkpoint)
+    if run.ctx.main and step == run.start and not run.checkpoint.exists():
+        _save(run, step)  # nothing to do: keep the state
+    return TrainResult(step=step, checkpoint=run.checkpoint, log=run.log, last=last)
+
+
+def _check_request(dataset: Dataset, out: Path, cfg: TrainConfig, resume: bool, init) -> None:
+    """Refuse a run that cannot start, before any work or any file is written.
+
+    Raises:
+        ConfigError: invalid ``cfg``, ``out`` holding a checkpoint without ``resume``,
+            ``resume`` together with ``init``, or an empty dataset.
+    """
+    cfg.validate()
+    if (out / "checkpoint.pt").exists() and not resume:
         raise ConfigError(f"run folder {out} already holds a checkpoint; pass --resume to continue "
                           "it or choose another --out")
     if resume and init is not None:
         raise ConfigError("--resume and --init exclude each other")
     if len(dataset) == 0:
         raise ConfigError("the dataset is empty: no triplets to train on")
+
+
+def _set_up(out: Path, cfg: TrainConfig, resume: bool, init) -> _Run:
+    """Join the process group, seed torch, build (or resume) networks and optimiser.
+
+    The order is part of the bit-exact resume: ``torch.manual_seed(cfg.seed)`` before the
+    networks are built, the saved RNG states restored after them.
+
+    Args:
+        out: run folder (read only here: ``out/checkpoint.pt`` when ``resume``).
+        cfg: run settings; ``cfg.model`` is replaced by the architecture of the resumed or
+            ``init`` checkpoint.
+        resume: continue from ``out/checkpoint.pt``.
+        init: checkpoint whose weights start a fresh run, or None.
+
+    Returns:
+        The :class:`_Run`, networks in the stage's modes (:func:`_set_trainable`).
+
+    Raises:
+        CheckpointError: a checkpoint that is missing, unreadable or of another stage.
+    """
     ctx = ddp.init_from_env(cfg.device)
     device = torch.device(f"cuda:{ctx.local_rank}" if cfg.device == "cuda" else "cpu")
     torch.manual_seed(cfg.seed)
+    ckpt_path = out / "checkpoint.pt"
     state = load_checkpoint(ckpt_path) if resume else None
     depth_net, obj_net = _build_networks(cfg, state, init, ckpt_path)
     if ctx.world > 1:
         ddp.sync_batchnorm(depth_net, cfg.device)
     depth_net.to(device)
     obj_net.to(device)
-    opt = _optimizer(cfg, depth_net, obj_net)
+    opt = build_optimizer(cfg, depth_net, obj_net)
     start = 0
     if state is not None:
         opt.load_state_dict(state["optimizer"])
         set_rng_state(state["rng"])
         start = int(state["step"])
     weights = stage_weights(cfg.stage, cfg.lambda_disp, cfg.lambda_gc)
-    if ctx.main:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "config.json").write_text(json.dumps(
-            {"train": _jsonable(cfg), "weights": weights.as_dict(), "processes": ctx.world},
-            indent=2) + "\n")
-        _truncate_log(log_path, start)
-    loader = _loader(dataset, cfg, start, ctx, device)
-    depth_net.train(cfg.stage != "objmotion")
-    obj_net.train(cfg.stage != "depth")
-    for p in depth_net.parameters():
-        p.requires_grad_(cfg.stage != "objmotion")
-    from tqdm import tqdm
-
-    bar = tqdm(total=cfg.steps, initial=start, disable=quiet or not ctx.main, unit="step",
-               desc=f"train {cfg.stage}", dynamic_ncols=True)
-    log = _Log(log_path) if ctx.main else None
-    last: dict[str, float] = {}
-    step = start
-    try:
-        for batch in loader:
-            terms, extra = forward_losses(batch, depth_net, obj_net, cfg.stage, weights, device)
-            opt.zero_grad(set_to_none=True)
-            terms["total"].backward()
-            ddp.average_gradients([depth_net, obj_net], ctx)
-            opt.step()
-            step += 1
-            last = ddp.average_scalars({k: float(v.detach()) for k, v in terms.items()}, ctx)
-            bar.set_postfix(loss=f"{last['total']:.4f}", refresh=False)
-            bar.update(1)
-            if log is None:
-                continue
-            log.write(step, last, len(extra.get("batch_index", ())), opt)
-            if step % cfg.save_every == 0 or step == cfg.steps:
-                log.flush()
-                _save(ckpt_path, cfg, depth_net, obj_net, opt, step, keep_history=True)
-                if on_checkpoint is not None:
-                    on_checkpoint(out)
-    finally:
-        bar.close()
-        if log is not None:
-            log.close()
-    if ctx.main and step == start and not ckpt_path.exists():
-        _save(ckpt_path, cfg, depth_net, obj_net, opt, step)  # nothing to do: keep the state
-    return TrainResult(step=step, checkpoint=ckpt_path, log=log_path, last=last)
+    _set_trainable(depth_net, obj_net, cfg.stage)
+    return _Run(cfg, out, depth_net, obj_net, opt, weights, device, ctx, start)
 
 
 def _build_networks(cfg: TrainConfig, state: dict | None, init, ckpt_path: Path):
-    """Fresh, resumed (``state``, read from ``ckpt_path``) or ``init``-started networks;
-    updates ``cfg.model``."""
+    """Fresh, resumed (``state``, read from ``ckpt_path``) or ``init``-started networks.
+
+    Returns:
+        ``(depth_net, obj_net)`` on the CPU; ``cfg.model`` is set to their architecture.
+
+    Raises:
+        CheckpointError: ``state`` of another stage, an unreadable ``init`` or weights that do
+            not fit.
+    """
     if state is not None:
         if state["stage"] != cfg.stage:
             raise CheckpointError(f"checkpoint {ckpt_path} is of stage {state['stage']!r}, not "
@@ -296,17 +352,97 @@ def _build_networks(cfg: TrainConfig, state: dict | None, init, ckpt_path: Path)
     return depth_net, obj_net
 
 
-def _loader(dataset: Dataset, cfg: TrainConfig, start: int, ctx, device) -> DataLoader:
-    """The run's sample stream from step ``start``: this rank's share of every global batch."""
-    from kitti_prep.train.data import StepSampler
-    from kitti_prep.train.distributed import RankSampler
+def _set_trainable(depth_net: DepthNet, obj_net: ObjMotionNet, stage: str) -> None:
+    """Train mode and gradients for the networks the stage trains: Depth-net is frozen (eval
+    mode, no gradients) in ``objmotion``, ObjMotion-net in eval mode in ``depth``."""
+    depth_net.train(stage != "objmotion")
+    obj_net.train(stage != "depth")
+    for p in depth_net.parameters():
+        p.requires_grad_(stage != "objmotion")
 
+
+def _start_run_folder(run: _Run) -> None:
+    """Create the run folder, write ``config.json`` and drop log rows after ``run.start``."""
+    run.out.mkdir(parents=True, exist_ok=True)
+    (run.out / "config.json").write_text(json.dumps(
+        {"train": _jsonable(run.cfg), "weights": run.weights.as_dict(), "processes": run.ctx.world},
+        indent=2) + "\n")
+    _truncate_log(run.log, run.start)
+
+
+def _loader(dataset: Dataset, cfg: TrainConfig, start: int, ctx: Context,
+            device: torch.device) -> DataLoader:
+    """The run's sample stream from step ``start``: this rank's share of every global batch."""
     sampler = StepSampler(len(dataset), cfg.batch, cfg.steps, start, cfg.seed)
     if ctx.world > 1:
         sampler = RankSampler(sampler, cfg.batch, ctx)
     return DataLoader(dataset, batch_size=cfg.batch // ctx.world, sampler=sampler,
                       num_workers=cfg.workers, pin_memory=device.type == "cuda",
                       persistent_workers=False)
+
+
+def _run_steps(run: _Run, loader: DataLoader, quiet: bool,
+               on_checkpoint) -> tuple[int, dict[str, float]]:
+    """Run the steps from ``run.start`` to ``cfg.steps``; log each, checkpoint when due.
+
+    Args:
+        run: the set-up run.
+        loader: the sample stream (:func:`_loader`), one batch per step.
+        quiet: no progress bar.
+        on_checkpoint: called with the run folder after each checkpoint (rank 0), or None.
+
+    Returns:
+        ``(step, last)``: the steps done in total and the last step's loss terms (floats,
+        averaged over the processes; empty when no step ran).
+    """
+    from tqdm import tqdm
+
+    cfg, ctx = run.cfg, run.ctx
+    bar = tqdm(total=cfg.steps, initial=run.start, disable=quiet or not ctx.main, unit="step",
+               desc=f"train {cfg.stage}", dynamic_ncols=True)
+    log = _Log(run.log) if ctx.main else None
+    last: dict[str, float] = {}
+    step = run.start
+    try:
+        for batch in loader:
+            last, instances = _step(run, batch)
+            step += 1
+            bar.set_postfix(loss=f"{last['total']:.4f}", refresh=False)
+            bar.update(1)
+            if log is None:
+                continue
+            log.write(step, last, instances, run.opt)
+            if step % cfg.save_every == 0 or step == cfg.steps:
+                log.flush()
+                _save(run, step, keep_history=True)
+                if on_checkpoint is not None:
+                    on_checkpoint(run.out)
+    finally:
+        bar.close()
+        if log is not None:
+            log.close()
+    return step, last
+
+
+def _step(run: _Run, batch: dict) -> tuple[dict[str, float], int]:
+    """One optimisation step on this rank's part of a global batch.
+
+    Args:
+        run: the set-up run.
+        batch: a collated batch of :class:`~kitti_prep.train.data.TripletDataset` samples.
+
+    Returns:
+        ``(terms, instances)``: the stage's loss terms (names of :data:`LOSS_TERMS`, floats,
+        averaged over the processes) and the number of instances ObjMotion-net saw on this rank.
+    """
+    terms, extra = forward_losses(batch, run.depth_net, run.obj_net, run.cfg.stage, run.weights,
+                                  run.device)
+    run.opt.zero_grad(set_to_none=True)
+    terms["total"].backward()
+    ddp.average_gradients([run.depth_net, run.obj_net], run.ctx)
+    run.opt.step()
+    values = ddp.average_scalars({k: float(v.detach()) for k, v in terms.items()}, run.ctx)
+    return values, len(extra.get("batch_index", ()))
 
 
 class _Log:
@@ -332,17 +468,18 @@ class _Log:
         self.fh.close()
 
 
-def _save(path: Path, cfg: TrainConfig, depth_net, obj_net, opt, step: int,
-          keep_history: bool = False) -> None:
-    """Write the latest checkpoint and, with ``keep_history``, ``checkpoint-STEP.pt`` beside it."""
+def _save(run: _Run, step: int, keep_history: bool = False) -> None:
+    """Write ``checkpoint.pt`` (the state after ``step`` steps; module docstring of
+    :mod:`kitti_prep.train.checkpoint`) and, with ``keep_history``, ``checkpoint-STEP.pt``."""
+    cfg = run.cfg
     payload = {
         "step": step, "stage": cfg.stage, "model": asdict(cfg.model), "train": _jsonable(cfg),
-        "depth_net": depth_net.state_dict(), "objmotion_net": obj_net.state_dict(),
-        "optimizer": opt.state_dict(), "rng": rng_state(),
+        "depth_net": run.depth_net.state_dict(), "objmotion_net": run.obj_net.state_dict(),
+        "optimizer": run.opt.state_dict(), "rng": rng_state(),
     }
-    save_checkpoint(path, payload)
+    save_checkpoint(run.checkpoint, payload)
     if keep_history:
-        save_checkpoint(path.with_name(f"checkpoint-{step}.pt"), payload)
+        save_checkpoint(run.out / f"checkpoint-{step}.pt", payload)
 
 
 def _truncate_log(path: Path, step: int) -> None:
@@ -358,6 +495,7 @@ def _truncate_log(path: Path, step: int) -> None:
 
 
 def _jsonable(cfg: TrainConfig) -> dict:
+    """``cfg`` as a JSON-able dict (``betas`` a list), as config.json and checkpoints store it."""
     d = asdict(cfg)
     d["betas"] = list(cfg.betas)
     return d

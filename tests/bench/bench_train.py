@@ -40,7 +40,7 @@ FLIP = {"depth": "swap", "joint": "mirror", "objmotion": "mirror"}
 def bench_stage(shards: Path, stage: str, encoder: str, steps: int, device: str) -> dict:
     from kitti_prep.train import ModelConfig, TrainConfig, TripletDataset, forward_losses
     from kitti_prep.train.data import StepSampler
-    from kitti_prep.train.loop import _optimizer
+    from kitti_prep.train.loop import build_optimizer
     from kitti_prep.train.objective import stage_weights
 
     torch.manual_seed(0)
@@ -51,7 +51,7 @@ def bench_stage(shards: Path, stage: str, encoder: str, steps: int, device: str)
     obj_net.to(device).train(stage != "depth")
     for p in depth_net.parameters():
         p.requires_grad_(stage != "objmotion")
-    opt = _optimizer(cfg, depth_net, obj_net)
+    opt = build_optimizer(cfg, depth_net, obj_net)
     weights = stage_weights(stage)
     ds = TripletDataset(shards, flip=FLIP[stage])
     loader = DataLoader(ds, batch_size=2, sampler=StepSampler(len(ds), 2, steps + 1))
