@@ -14,7 +14,29 @@ Usage::
     cfg = TrainConfig(stage="depth", steps=20000, model=ModelConfig(encoder="resnet50"))
     result = train(data, "runs/depth", cfg)
     predict(result.checkpoint, "shards/flow2015", "preds.h5")
+
+Without torch, importing this package raises :class:`TorchMissingError` (a
+:class:`~kitti_prep.errors.KittiPrepError` and a ``ModuleNotFoundError``) whose message says
+``pip install 'kitti-prep[train]'``.
 """
+
+from kitti_prep.errors import KittiPrepError
+
+INSTALL_HINT = "pip install 'kitti-prep[train]'"
+"""How to get torch, this package's one extra dependency (the hint the CLI gives as well)."""
+
+
+class TorchMissingError(KittiPrepError, ModuleNotFoundError):
+    """torch is not installed; ``import kitti_prep.train`` needs it (``name`` is ``"torch"``)."""
+
+
+try:
+    import torch  # noqa: F401 - every module below needs it
+except ModuleNotFoundError as exc:  # a broken torch install keeps its own error
+    if exc.name != "torch":
+        raise
+    raise TorchMissingError(f"kitti_prep.train needs torch ({exc}); install it with "
+                            f"{INSTALL_HINT}", name="torch") from None
 
 from kitti_prep.train.data import FLIPS, StepSampler, TripletDataset, color_augment, flip_sample
 from kitti_prep.train.depth_net import DepthNet, disparity_to_depth
@@ -25,6 +47,7 @@ from kitti_prep.train.predict import PRED_DATASETS, PredictReport, predict
 
 __all__ = [
     "FLIPS",
+    "INSTALL_HINT",
     "LOSS_TERMS",
     "PRED_DATASETS",
     "STAGES",
@@ -33,6 +56,7 @@ __all__ = [
     "ObjMotionNet",
     "PredictReport",
     "StepSampler",
+    "TorchMissingError",
     "TrainConfig",
     "TrainResult",
     "TripletDataset",
