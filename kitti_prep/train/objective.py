@@ -57,6 +57,7 @@ from kitti_prep.train.objmotion_net import (
 from kitti_prep.train.warp import pixel_transforms, warp
 
 STAGES = ("depth", "joint", "objmotion")
+"""The training stages (``TrainConfig.stage``), not the build pipeline's processing stages."""
 LOSS_TERMS = ("total", "L_p", "L_p_static", "L_p_dynamic", "L_lrp", "L_disp", "L_gc")
 SCALE_MODES = ("pyramid", "upsample")
 PRETRAIN_LAMBDA_DISP = 0.5
