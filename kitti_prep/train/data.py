@@ -33,8 +33,12 @@ Flips (each with probability ``flip_prob``) keep the geometry exact:
 
 Colour augmentation parameters are drawn per sample (the same for all six images) and applied on
 the device by :func:`color_augment`; the networks see augmented images, the losses the originals.
-Randomness comes from a per-sample seed, so the stream is reproducible whatever the number of
-workers (:class:`StepSampler` hands out ``(index, seed)`` pairs).
+A sample's crop, flip and colour come from its own random generator, seeded by
+``(seed, epoch, index)`` for a plain index (a DataLoader's default sampler; call
+:meth:`TripletDataset.set_epoch` before each epoch, as with torch's ``DistributedSampler``) and by
+``(seed, position)`` for the ``(index, position)`` items of :class:`StepSampler` (the bundled
+loop), so every epoch gets fresh augmentation and the stream is reproducible whatever the number
+of workers.
 """
 
 from __future__ import annotations
@@ -156,6 +160,10 @@ class TripletDataset(Dataset):
         max_instances: instance slots per sample; instances with larger ids become background.
         seed: base seed of the per-sample randomness.
 
+    Items: ``ds[index]`` draws the sample's crop, flip and colour from ``(seed, epoch, index)``
+    (:meth:`set_epoch`; epoch 0 until set); ``ds[(index, position)]`` from ``(seed, position)``
+    whatever the epoch (:class:`StepSampler`'s stream positions).
+
     Raises:
         ConfigError: bad option values. ShardError: unreadable folder (from ShardDataset).
     """
@@ -175,13 +183,40 @@ class TripletDataset(Dataset):
         self.flip, self.flip_prob, self.color_aug = flip, float(flip_prob), bool(color_aug)
         self.crop = None if crop is None else (int(crop[0]), int(crop[1]))
         self.max_instances, self.seed = int(max_instances), int(seed)
+        # shared memory: DataLoader workers, persistent ones included, see the epoch set later
+        self._epoch = torch.zeros((), dtype=torch.int64).share_memory_()
 
     def __len__(self) -> int:
         return len(self.shards)
 
+    @property
+    def epoch(self) -> int:
+        """The epoch that seeds plain-index items (:meth:`set_epoch`)."""
+        return int(self._epoch)
+
+    def set_epoch(self, epoch: int) -> None:
+        """Seed the augmentation of plain-index items by ``(seed, epoch, index)`` from now on.
+
+        Call it before iterating a DataLoader for each epoch (as torch's ``DistributedSampler``
+        asks), so that a sample gets a new crop, flip and colour every epoch and the same ones
+        again in a rerun. It reaches DataLoader workers, persistent ones included, for the next
+        iteration. ``(index, position)`` items of :class:`StepSampler` do not depend on it.
+
+        Args:
+            epoch: epoch number, >= 0.
+
+        Raises:
+            ConfigError: a negative epoch.
+        """
+        if int(epoch) < 0:
+            raise ConfigError(f"epoch must be >= 0, got {epoch}")
+        self._epoch.fill_(int(epoch))
+
     def __getitem__(self, item) -> dict:
-        index, seed = item if isinstance(item, tuple) else (item, None)
-        rng = np.random.default_rng([self.seed, int(index)] if seed is None else [self.seed, seed])
+        index, position = item if isinstance(item, tuple) else (item, None)
+        entropy = ([self.seed, self.epoch, int(index)] if position is None
+                   else [self.seed, position])
+        rng = np.random.default_rng(entropy)
         s = self.shards[int(index)]
         s = self._limit_instances(s)
         width = float(s["left"].shape[2])

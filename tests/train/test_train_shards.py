@@ -71,6 +71,52 @@ def test_triplet_dataset_same_batches_with_workers(shards):
             assert torch.equal(a[k], b[k]), k
 
 
+def _batches(ds, **loader):
+    return list(DataLoader(ds, batch_size=2, **loader))
+
+
+def _same(a, b, keys=("left", "K", "T_src_tgt", "color", "flipped", "instances")):
+    return all(torch.equal(a[k], b[k]) for k in keys)
+
+
+def test_triplet_dataset_set_epoch_gives_fresh_augmentation(shards):
+    ds = TripletDataset(shards, flip="mirror", crop=(32, 96))
+    first = ds[0]
+    ds.set_epoch(1)
+    second = ds[0]
+    assert ds.epoch == 1 and not torch.equal(first["color"], second["color"])
+    again = TripletDataset(shards, flip="mirror", crop=(32, 96))
+    assert _same(again[0], first)  # (seed, epoch 0, index 0) again
+    again.set_epoch(1)
+    assert _same(again[0], second)
+
+
+def test_triplet_dataset_set_epoch_leaves_step_sampler_items_alone(shards):
+    ds = TripletDataset(shards, flip="mirror")
+    before = ds[(1, 7)]
+    ds.set_epoch(3)
+    assert _same(ds[(1, 7)], before)
+    with pytest.raises(ConfigError, match="epoch must be >= 0"):
+        ds.set_epoch(-1)
+
+
+@pytest.mark.parametrize("persistent", [False, True])
+def test_triplet_dataset_epochs_reach_dataloader_workers(shards, persistent):
+    """The README recipe: a plain DataLoader, set_epoch before each epoch, 2 workers."""
+    ds = TripletDataset(shards, flip="mirror")
+    reference = []
+    for epoch in (0, 1):
+        ds.set_epoch(epoch)
+        reference.append(_batches(ds))
+    ds.set_epoch(0)
+    loader = DataLoader(ds, batch_size=2, num_workers=2, persistent_workers=persistent)
+    for epoch in (0, 1):
+        ds.set_epoch(epoch)
+        for a, b in zip(reference[epoch], list(loader), strict=True):
+            assert _same(a, b)
+    assert not torch.equal(reference[0][0]["color"], reference[1][0]["color"])
+
+
 def _train(shards, out, stage, steps, *extra):
     return main(["train", "--shards", str(shards), "--stage", stage, "--steps", str(steps),
                  "--out", str(out), "--encoder", "resnet18", "--base-width", "4", "--subset", "all",
