@@ -52,7 +52,8 @@ class EgoMotionStats:
             self.r_err += float(np.degrees(rotation_angle(est[:3, :3].T @ gt[:3, :3])))
 
     def quality(self) -> dict[str, Any]:
-        """The VO quality summary of the triplets added (:func:`kitti_prep.shards.egomotion_quality`)."""
+        """The VO quality summary of the triplets added
+        (:func:`kitti_prep.shards.egomotion_quality`)."""
         from kitti_prep.shards import egomotion_quality
 
         return egomotion_quality(self.inliers, self.rmse, self.ok)

@@ -252,8 +252,9 @@ def make_triplets_stage(ctx: TaskContext) -> Stage:
 
 # -------------------------------------------------------------------------------- instances
 def make_instances_stage(ctx: TaskContext, **params: Any) -> Stage:
-    """Align instance masks across the triplet (:func:`kitti_prep.instances.stage.make_align_stage`);
-    a no-op when the build has no masks (the parameters are checked all the same)."""
+    """Align instance masks across the triplet
+    (:func:`kitti_prep.instances.stage.make_align_stage`); a no-op when the build has no masks
+    (the parameters are checked all the same)."""
     if ctx.mask_index is None:
         from kitti_prep.instances.params import AlignParams  # validate params all the same
 
@@ -322,7 +323,8 @@ def make_stages(ctx: TaskContext, specs: list[dict[str, Any]]) -> list[tuple[str
     for spec in specs:
         name = spec.get("name")
         if name not in PIPELINE_STAGES:
-            raise ConfigError(f"unknown stage {name!r}; valid stages are {', '.join(PIPELINE_STAGES)}")
+            raise ConfigError(
+                f"unknown stage {name!r}; valid stages are {', '.join(PIPELINE_STAGES)}")
         params = {k: v for k, v in spec.items() if k != "name"}
         factory = PIPELINE_STAGES[name]
         sig = inspect.signature(factory)

@@ -10,8 +10,8 @@ Usage::
 
 The file is written as ``<name>.<pid>-<hex>.tmp`` beside the target (the writing process's id
 and 8 random hex digits, so that two writers of one shard never share a temporary), fsynced and
-renamed onto ``<name>`` only when the ``with`` block ends without an exception; otherwise the temporary file is removed and
-nothing is left behind. Rows are appended one at a time to resizable datasets, so memory does not
+renamed onto ``<name>`` only when the ``with`` block ends without an exception; otherwise the
+temporary file is removed and nothing is left behind. Rows are appended one at a time to resizable datasets, so memory does not
 grow with the shard. The same input gives a byte-identical file: no wall-clock time is written
 (``created`` comes from the caller) and object time stamps are off.
 """
