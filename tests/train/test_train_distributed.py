@@ -57,13 +57,19 @@ def test_two_processes_train_exactly_like_one(tmp_path, stage):
     mp.start_processes(_rank_main, args=(2, _free_port(), tmp_path / "two", stage), nprocs=2,
                        start_method="spawn")
     a, b = load_checkpoint(single.checkpoint), load_checkpoint(tmp_path / "two" / "checkpoint.pt")
-    # Adam divides by the root of the squared gradients, so float rounding of near-zero
-    # gradients can move a weight by a small part of one step (lr 1e-3); a rank that trained on
-    # its own half-batch would be off by whole steps
+    # Adam divides by the root of the squared gradients, so where a gradient is float rounding
+    # noise (near zero) its sign, and so a whole step (lr 1e-3) of that weight, is noise too:
+    # a handful of weights may differ by up to two steps. A rank that trained on its own
+    # half-batch would differ almost everywhere.
+    off, total = 0, 0
     for net in ("depth_net", "objmotion_net"):
         for name, value in a[net].items():
             if value.is_floating_point():
-                assert torch.allclose(value, b[net][name], atol=2e-4, rtol=1e-3), (net, name)
+                diff = (value - b[net][name]).abs()
+                assert float(diff.max()) <= 2.5e-3, (net, name)
+                off += int((diff > 2e-4 + 1e-3 * b[net][name].abs()).sum())
+                total += value.numel()
+    assert off <= 1e-3 * total, f"{off} of {total} weights differ"
     rows_a = list(csv.DictReader(open(single.log)))
     rows_b = list(csv.DictReader(open(tmp_path / "two" / "log.csv")))
     assert len(rows_a) == len(rows_b) == 3
