@@ -48,3 +48,12 @@ class CheckpointError(KittiPrepError, OSError):
 
 class TaskError(KittiPrepError, RuntimeError):
     """A build task kept failing (a crashed worker, say) after all its retries."""
+
+
+TORCH_INSTALL_HINT = "pip install 'kitti-prep[train]'"
+"""How to get torch (and torchvision), the trainer's and the segmenter's extra dependency."""
+
+
+class TorchMissingError(KittiPrepError, ModuleNotFoundError):
+    """torch is not installed and a feature needs it (``name`` is ``"torch"``); the message ends
+    with :data:`TORCH_INSTALL_HINT`."""

@@ -9,15 +9,15 @@ def add_quiet(parser: argparse.ArgumentParser) -> None:
 
 
 def import_torch(command: str, threads: int | None = None):
-    """Import torch for ``command`` (ConfigError saying how to install it if absent) and set its
-    CPU thread count when ``threads`` is given."""
-    from kitti_prep.errors import ConfigError
+    """Import torch for ``command`` (TorchMissingError saying how to install it if absent) and
+    set its CPU thread count when ``threads`` is given."""
+    from kitti_prep.errors import TORCH_INSTALL_HINT, TorchMissingError
 
     try:
         import torch
     except ImportError as exc:
-        raise ConfigError(f"kitti-prep {command} needs torch; install it with "
-                          "pip install 'kitti-prep[train]'") from exc
+        raise TorchMissingError(f"kitti-prep {command} needs torch; install it with "
+                                f"{TORCH_INSTALL_HINT}", name="torch") from exc
     if threads:
         torch.set_num_threads(threads)
     return torch

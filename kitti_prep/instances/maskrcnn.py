@@ -16,7 +16,13 @@ from typing import Any
 
 import numpy as np
 
-from kitti_prep.errors import ConfigError, DataLayoutError, MaskError
+from kitti_prep.errors import (
+    TORCH_INSTALL_HINT,
+    ConfigError,
+    DataLayoutError,
+    MaskError,
+    TorchMissingError,
+)
 from kitti_prep.instances.coco import encode_mask, write_coco
 
 __all__ = ["load_maskrcnn", "segment_images", "segment_to_coco"]
@@ -49,8 +55,8 @@ def load_maskrcnn(weights: str | os.PathLike, device: str = "cpu", *, min_size: 
         import torch
         from torchvision.models.detection import maskrcnn_resnet50_fpn
     except ImportError as exc:
-        raise ConfigError(f"kitti-prep segment needs torch and torchvision ({exc}); install them "
-                          "with pip install 'kitti-prep[train]'") from None
+        raise TorchMissingError(f"kitti-prep segment needs torch and torchvision ({exc}); "
+                                f"install them with {TORCH_INSTALL_HINT}", name="torch") from None
     if device.startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError("--device cuda requested but CUDA is not available; use --device cpu")
     try:

@@ -20,15 +20,8 @@ Without torch, importing this package raises :class:`TorchMissingError` (a
 ``pip install 'kitti-prep[train]'``.
 """
 
-from kitti_prep.errors import KittiPrepError
-
-INSTALL_HINT = "pip install 'kitti-prep[train]'"
-"""How to get torch, this package's one extra dependency (the hint the CLI gives as well)."""
-
-
-class TorchMissingError(KittiPrepError, ModuleNotFoundError):
-    """torch is not installed; ``import kitti_prep.train`` needs it (``name`` is ``"torch"``)."""
-
+from kitti_prep.errors import TORCH_INSTALL_HINT as INSTALL_HINT
+from kitti_prep.errors import TorchMissingError
 
 try:
     import torch  # noqa: F401 - every module below needs it

@@ -7,7 +7,7 @@ import textwrap
 import pytest
 
 from kitti_prep.commands import import_torch
-from kitti_prep.errors import ConfigError
+from kitti_prep.errors import TorchMissingError
 from kitti_prep.train import INSTALL_HINT
 
 _IMPORT = """
@@ -59,6 +59,6 @@ def test_import_with_a_broken_torch_keeps_its_own_error():
 
 def test_install_hint_is_the_one_the_cli_gives(monkeypatch):
     monkeypatch.setitem(sys.modules, "torch", None)
-    with pytest.raises(ConfigError) as info:
+    with pytest.raises(TorchMissingError) as info:
         import_torch("train")
-    assert str(info.value).endswith(INSTALL_HINT)
+    assert str(info.value).endswith(INSTALL_HINT) and info.value.name == "torch"

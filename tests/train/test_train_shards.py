@@ -199,7 +199,9 @@ def test_cli_without_torch_says_how_to_install(command, monkeypatch):
 
     module = importlib.import_module(f"kitti_prep.commands.{command}")
     monkeypatch.setitem(sys.modules, "torch", None)  # import torch now raises ImportError
-    with pytest.raises(ConfigError, match=r"pip install 'kitti-prep\[train\]'"):
+    from kitti_prep.errors import TorchMissingError
+
+    with pytest.raises(TorchMissingError, match=r"pip install 'kitti-prep\[train\]'"):
         module.run(argparse.Namespace())
 
 
