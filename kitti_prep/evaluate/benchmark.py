@@ -304,30 +304,15 @@ def evaluate_boxes(pred_file: str | Path, tracking_root: str | Path, sequence: s
             belongs to the sequence (or to any tracking sequence / pair), or ``pred_sequence``
             without ``sequence``.
     """
-    from kitti_prep.errors import DataLayoutError
     from kitti_prep.evaluate import box_motion
-    from kitti_prep.io import tracking
-    from kitti_prep.io.images import png_size
 
     if sequence is None and pred_sequence:
         raise ConfigError(f"pred_sequence {pred_sequence!r} needs the tracking sequence it stands "
                           "for (--sequence SSSS)")
     want = None if sequence is None else (pred_sequence or sequence)
     wanted_keys = None if pairs is None else set(pairs)
-    kwargs = {}
-    if types is not None:
-        kwargs["types"] = tuple(types)
-    if min_iou is not None:
-        kwargs["min_iou"] = float(min_iou)
-    labels_of: dict[str, dict] = {}
-
-    def labels(seq: str) -> dict:
-        if seq not in labels_of:
-            tracking.preflight(tracking_root, seq)
-            labels_of[seq] = tracking.labels_by_frame(
-                tracking.read_tracking_labels(tracking.label_path(tracking_root, seq)))
-        return labels_of[seq]
-
+    options = _box_options(types, min_iou)
+    labels = _TrackingLabels(tracking_root)
     if sequence is not None:
         labels(sequence)
     matches, info, frames, keys = [], {"labels": 0, "instances": 0, "matched": 0}, [], []
@@ -335,50 +320,171 @@ def evaluate_boxes(pred_file: str | Path, tracking_root: str | Path, sequence: s
     with PredictionFile(pred_file) as f:
         f.require(("instances", "instance_class", "pseudo_motion"), "the box evaluation")
         for i, key in enumerate(f.keys):
-            m = _TRACK_KEY.match(key)
-            if m is None or (wanted_keys is not None and key not in wanted_keys):
+            frame = _tracking_frame(key, sequence, want, wanted_keys)
+            if frame is None:
                 continue
-            if want is not None and m.group("seq") != want:
-                continue
-            if want is None and not re.fullmatch(r"\d{4}", m.group("seq")):
-                continue
-            seq = sequence if want is not None else m.group("seq")
-            t = int(m.group("frame"))
-            seq_labels = labels(seq)
-            pred = f[i]
-            if not pred.native:  # stored at the shard's size: back to the image's
-                image = tracking.image_path(tracking_root, seq, t)
-                if not image.is_file():
-                    raise DataLayoutError(f"prediction {key} is at the shard's size; its image "
-                                          f"{image} is needed to know the native size")
-                pred = resize_prediction(pred, png_size(image))
-            frame_matches, frame_info = box_motion.evaluate_frame(
-                pred.instances, pred.instance_class, pred.pseudo_motion[:, 1],
-                seq_labels.get(t, []), seq_labels.get(t + 1, []),
-                None if pred.T_src_tgt is None else pred.T_src_tgt[1], **kwargs)
+            seq, t = frame
+            seq_labels = labels(seq)  # first: missing labels are reported before the row is read
+            frame_matches, frame_info = _evaluate_box_frame(f[i], key, tracking_root, seq, t,
+                                                            seq_labels, options)
             matches += frame_matches
-            for k in info:
-                info[k] += frame_info[k]
-            row = per_sequence.setdefault(seq, {"frames": 0, "labels": 0, "matched": 0})
-            row["frames"] += 1
-            row["labels"] += frame_info["labels"]
-            row["matched"] += frame_info["matched"]
+            _add_frame_info(info, per_sequence, seq, frame_info)
             frames.append(t)
             keys.append(key)
     if not frames:
-        if wanted_keys is not None:
-            raise ConfigError(f"no prediction key in {pred_file} is one of the {len(wanted_keys)} "
-                              f"pairs (keys must read 'SSSS/<frame:010d>'; predict on the "
-                              f"flow2015_tracking shards)")
-        if want is None:
-            raise ConfigError(f"no prediction key in {pred_file} belongs to a tracking sequence "
-                              f"(keys must read 'SSSS/<frame:010d>' with a 4-digit SSSS)")
-        raise ConfigError(f"no prediction key in {pred_file} belongs to tracking sequence {want} "
-                          f"(keys must read '{want}/<frame:010d>'; use --pred-sequence to name "
-                          f"another sequence id)")
+        raise _no_box_frames(pred_file, want, wanted_keys)
     out = {**box_motion.summarize(matches, info), "frames": frames, "keys": keys,
            "sequence": sequence, "per_sequence": per_sequence}
     if wanted_keys is not None:
         out["pairs_in_set"] = len(wanted_keys)
         out["missing_pairs"] = sorted(wanted_keys - set(keys))
     return out
+
+
+def _box_options(types: tuple[str, ...] | None, min_iou: float | None) -> dict:
+    """Keyword arguments of :func:`~kitti_prep.evaluate.box_motion.evaluate_frame`.
+
+    Args:
+        types: tracking label types scored, or None for box_motion's default (the rigid ones).
+        min_iou: the 2D matching threshold, or None for box_motion's default.
+
+    Returns:
+        ``{"types": tuple, "min_iou": float}`` with only the options that were given.
+    """
+    options = {}
+    if types is not None:
+        options["types"] = tuple(types)
+    if min_iou is not None:
+        options["min_iou"] = float(min_iou)
+    return options
+
+
+class _TrackingLabels:
+    """Tracking labels by sequence, read (after a layout preflight) the first time one is asked.
+
+    Calling the object with a sequence id (``"0001"``) returns
+    :func:`~kitti_prep.io.tracking.labels_by_frame` of its ``label_02/SSSS.txt``:
+    ``{frame: [label, ...]}``.
+
+    Raises:
+        DataLayoutError: the sequence's labels or calibration are missing (on the first call).
+    """
+
+    def __init__(self, tracking_root: str | Path):
+        self._root = tracking_root
+        self._by_sequence: dict[str, dict] = {}
+
+    def __call__(self, seq: str) -> dict:
+        from kitti_prep.io import tracking
+
+        if seq not in self._by_sequence:
+            tracking.preflight(self._root, seq)
+            self._by_sequence[seq] = tracking.labels_by_frame(
+                tracking.read_tracking_labels(tracking.label_path(self._root, seq)))
+        return self._by_sequence[seq]
+
+
+def _tracking_frame(key: str, sequence: str | None, want: str | None,
+                    wanted_keys: set[str] | None) -> tuple[str, int] | None:
+    """The tracking frame a prediction key stands for, or None when the key is not scored.
+
+    Args:
+        key: a ``preds.h5`` key, ``"<seq>/<frame>"``.
+        sequence: the tracking sequence evaluated, or None for every 4-digit sequence.
+        want: the ``<seq>`` that stands for ``sequence`` in the keys (None with ``sequence``).
+        wanted_keys: the only keys scored (the split's pairs), or None for all.
+
+    Returns:
+        ``(tracking sequence, frame index t)``, or None.
+    """
+    m = _TRACK_KEY.match(key)
+    if m is None or (wanted_keys is not None and key not in wanted_keys):
+        return None
+    if want is not None and m.group("seq") != want:
+        return None
+    if want is None and not re.fullmatch(r"\d{4}", m.group("seq")):
+        return None
+    seq = sequence if want is not None else m.group("seq")
+    return seq, int(m.group("frame"))
+
+
+def _evaluate_box_frame(pred, key: str, tracking_root: str | Path, seq: str, t: int,
+                        seq_labels: dict, options: dict) -> tuple[list, dict]:
+    """Score the boxes of tracking frame ``t`` moved by one prediction against frame ``t+1``.
+
+    Args:
+        pred: the prediction row of ``key`` (:class:`~kitti_prep.evaluate.predictions.Prediction`:
+            ``instances`` (H, W) uint8, ``pseudo_motion`` (M, 2, 4, 4) float, whose ``[:, 1]``
+            takes instance points from camera t to t+1); a row at the shard's size is resized to
+            its ``image_02`` frame's size.
+        key: its ``preds.h5`` key, for messages.
+        tracking_root: the tracking split root.
+        seq: the tracking sequence id.
+        t: the frame index.
+        seq_labels: the sequence's labels, ``{frame: [label, ...]}``.
+        options: :func:`_box_options`.
+
+    Returns:
+        :func:`~kitti_prep.evaluate.box_motion.evaluate_frame`'s ``(matches, info)``.
+
+    Raises:
+        DataLayoutError: a shard-size row whose image is missing.
+    """
+    from kitti_prep.evaluate import box_motion
+
+    pred = _native_box_prediction(pred, key, tracking_root, seq, t)
+    return box_motion.evaluate_frame(
+        pred.instances, pred.instance_class, pred.pseudo_motion[:, 1],
+        seq_labels.get(t, []), seq_labels.get(t + 1, []),
+        None if pred.T_src_tgt is None else pred.T_src_tgt[1], **options)
+
+
+def _native_box_prediction(pred, key: str, tracking_root: str | Path, seq: str, t: int):
+    """The prediction at its image's native size (a row stored at the shard's size is resized).
+
+    Raises:
+        DataLayoutError: the row is at the shard's size and ``image_02`` of frame ``t`` is missing.
+    """
+    from kitti_prep.errors import DataLayoutError
+    from kitti_prep.io import tracking
+    from kitti_prep.io.images import png_size
+
+    if pred.native:
+        return pred
+    image = tracking.image_path(tracking_root, seq, t)
+    if not image.is_file():
+        raise DataLayoutError(f"prediction {key} is at the shard's size; its image "
+                              f"{image} is needed to know the native size")
+    return resize_prediction(pred, png_size(image))
+
+
+def _add_frame_info(info: dict, per_sequence: dict[str, dict], seq: str, frame_info: dict) -> None:
+    """Add one frame's counts to the totals ``info`` and to its sequence's row (in place).
+
+    Args:
+        info: ``{"labels", "instances", "matched"}`` totals over all frames.
+        per_sequence: ``{seq: {"frames", "labels", "matched"}}``; a new sequence gets a row.
+        seq: the frame's tracking sequence.
+        frame_info: the frame's counts from :func:`~kitti_prep.evaluate.box_motion.evaluate_frame`.
+    """
+    for k in info:
+        info[k] += frame_info[k]
+    row = per_sequence.setdefault(seq, {"frames": 0, "labels": 0, "matched": 0})
+    row["frames"] += 1
+    row["labels"] += frame_info["labels"]
+    row["matched"] += frame_info["matched"]
+
+
+def _no_box_frames(pred_file: str | Path, want: str | None,
+                   wanted_keys: set[str] | None) -> ConfigError:
+    """The error for predictions with no key to score, naming the key form that was expected."""
+    if wanted_keys is not None:
+        return ConfigError(f"no prediction key in {pred_file} is one of the {len(wanted_keys)} "
+                           f"pairs (keys must read 'SSSS/<frame:010d>'; predict on the "
+                           f"flow2015_tracking shards)")
+    if want is None:
+        return ConfigError(f"no prediction key in {pred_file} belongs to a tracking sequence "
+                           f"(keys must read 'SSSS/<frame:010d>' with a 4-digit SSSS)")
+    return ConfigError(f"no prediction key in {pred_file} belongs to tracking sequence {want} "
+                       f"(keys must read '{want}/<frame:010d>'; use --pred-sequence to name "
+                       f"another sequence id)")
