@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path, PurePosixPath
 from typing import Any
 
@@ -268,6 +268,129 @@ def _guard(stream, path: Path, what: str):
         raise MaskError(f"{what} {path} is not valid JSON: {exc}") from None
 
 
+def _keep_rule(classes: Iterable[int] | None, score_min: float | None,
+               only: Iterable[str] | None) -> Callable[[int, float, str], bool]:
+    """The filter of :class:`MaskIndex`: which annotations have their segmentation stored.
+
+    Args:
+        classes: COCO category ids kept, or None for all.
+        score_min: lowest score kept, or None for all (NaN never passes a given minimum).
+        only: file names relative to the split root whose annotations are kept, or None for all.
+
+    Returns:
+        ``kept(category_id, score, rel_path) -> bool``.
+    """
+    keep_classes = None if classes is None else {int(c) for c in classes}
+    keep_only = None if only is None else {_norm_rel(r) for r in only}
+
+    def kept(cat: int, score: float, rel: str) -> bool:
+        return ((keep_classes is None or cat in keep_classes)
+                and (score_min is None or score >= score_min)
+                and (keep_only is None or rel in keep_only))
+
+    return kept
+
+
+def _image_header(kind: str, stream, path: Path, images: Any,
+                  what: str) -> tuple[dict[Any, dict], Any]:
+    """The images and categories of a masks JSON (pass 1 of :class:`MaskIndex`).
+
+    Args:
+        kind: the JSON's top-level type from :func:`_read_coco`: ``"dict"`` or ``"list"``.
+        stream: its stream from :func:`_read_coco`; a dict's is read to the end, a list's is left
+            untouched (its items are the annotations).
+        path: the JSON, for messages.
+        images: the images of a results list (see :class:`MaskIndex`); ignored for a dict.
+        what: what the file is, for messages.
+
+    Returns:
+        ``(image table, categories)``: :func:`_image_table` and the ``categories`` list of the
+        file (or of the ``images`` JSON), or None where there is none.
+
+    Raises:
+        MaskError: a dict without ``images`` or ``annotations``, a results list without
+            ``images``, an ``images`` JSON without an ``images`` list, or any other top level.
+    """
+    src = str(path)
+    if kind == "dict":
+        top: dict[str, Any] = {}
+        for key, value in _guard(stream, path, what):  # pass 1: all but annotations
+            if key != "annotation":
+                top[key] = value
+        if "images" not in top or "annotations" not in top:
+            raise MaskError(f"{src}: a COCO dict needs 'images' and 'annotations'")
+        if not isinstance(top["annotations"], list):
+            raise MaskError(f"{src}: 'annotations' must be a list")
+        return _image_table(top["images"], src), top.get("categories")
+    if kind == "list":
+        if images is None:
+            raise MaskError(f"{src} is a detection-results list: pass the images (a COCO JSON "
+                            f"with 'images', a list, or a mapping id -> file_name)")
+        categories = None
+        if isinstance(images, (str, os.PathLike)):
+            img_data = _load_json(Path(images), "images JSON")
+            if not isinstance(img_data, Mapping) or "images" not in img_data:
+                raise MaskError(f"images JSON {images} has no 'images' list")
+            categories = img_data.get("categories")
+            images = img_data["images"]
+        return _image_table(images, src), categories
+    raise MaskError(f"{src}: expected a COCO dict or a list of detections")
+
+
+def _annotation_name(ann: Any, i: int) -> str:
+    """``"annotation <id>"``, or ``"annotation #<i>"`` (its position) where it has no ``id``."""
+    if isinstance(ann, Mapping):
+        return f"annotation {ann.get('id', '#' + str(i))}"
+    return f"annotation #{i}"
+
+
+def _annotation_image(ann: Any, ann_name: str, id_to_rel: Mapping[Any, str], src: str) -> str:
+    """The image an annotation belongs to, checking the annotation's fields first.
+
+    Args:
+        ann: one item of the JSON's annotations.
+        ann_name: :func:`_annotation_name`, for messages.
+        id_to_rel: image id -> file name relative to the split root.
+        src: the JSON file, for messages.
+
+    Returns:
+        The image's file name relative to the split root (``"17"`` also finds image 17).
+
+    Raises:
+        MaskError: not an object, no ``image_id``, ``category_id`` or ``segmentation``, an
+            ``image_id`` that is neither an integer nor a string, or an unknown image.
+    """
+    if not isinstance(ann, Mapping):
+        raise MaskError(f"{src}: {ann_name} is not an object")
+    for key in ("image_id", "category_id", "segmentation"):
+        if key not in ann:
+            raise MaskError(f"{src}: {ann_name} lacks the field '{key}'")
+    image_id = ann["image_id"]
+    if isinstance(image_id, bool) or not isinstance(image_id, (int, str)):
+        raise MaskError(f"{src}: {ann_name} has image_id {image_id!r}; it must be an "
+                        "integer or a string")
+    rel = id_to_rel.get(image_id)
+    if rel is None and isinstance(image_id, str) and image_id.isdigit():
+        rel = id_to_rel.get(int(image_id))
+    if rel is None:
+        raise MaskError(f"{src}: {ann_name} refers to unknown image {image_id!r} (not in "
+                        f"'images')")
+    return rel
+
+
+def _check_images_exist(rels: Iterable[str], root: Path, src: str) -> None:
+    """Check that every image of a masks JSON is a file under the split root.
+
+    Raises:
+        MaskError: naming how many are missing and the first five.
+    """
+    missing = sorted(rel for rel in rels if not (root / rel).is_file())
+    if missing:
+        shown = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
+        raise MaskError(f"{src}: {len(missing)} image(s) not found under {root}: {shown} "
+                        f"(file_name must be relative to the split root)")
+
+
 class MaskIndex:
     """Instance masks of a split, from one COCO JSON, looked up by image path.
 
@@ -309,40 +432,39 @@ class MaskIndex:
         self.path = Path(json_path)
         src = str(self.path)
         self._root = Path(split_root) if split_root is not None else None
-        keep_classes = None if classes is None else {int(c) for c in classes}
-        keep_only = None if only is None else {_norm_rel(r) for r in only}
+        kept = _keep_rule(classes, score_min, only)
         what = "masks JSON"
         kind, stream = _read_coco(self.path, what)
-        top: dict[str, Any] = {}
-        if kind == "dict":
-            for key, value in _guard(stream, self.path, what):  # pass 1: all but annotations
-                if key != "annotation":
-                    top[key] = value
-            if "images" not in top or "annotations" not in top:
-                raise MaskError(f"{src}: a COCO dict needs 'images' and 'annotations'")
-            if not isinstance(top["annotations"], list):
-                raise MaskError(f"{src}: 'annotations' must be a list")
-            table = _image_table(top["images"], src)
-            categories = top.get("categories")
-        elif kind == "list":
-            if images is None:
-                raise MaskError(f"{src} is a detection-results list: pass the images (a COCO JSON "
-                                f"with 'images', a list, or a mapping id -> file_name)")
-            categories = None
-            if isinstance(images, (str, os.PathLike)):
-                img_data = _load_json(Path(images), "images JSON")
-                if not isinstance(img_data, Mapping) or "images" not in img_data:
-                    raise MaskError(f"images JSON {images} has no 'images' list")
-                categories = img_data.get("categories")
-                images = img_data["images"]
-            table = _image_table(images, src)
-        else:
-            raise MaskError(f"{src}: expected a COCO dict or a list of detections")
+        table, categories = _image_header(kind, stream, self.path, images, what)
         self.category_map = coco_category_ids(categories, src) if categories is not None else {}
 
         self._hw: dict[str, tuple[int, int] | None] = {}
         self._anns: dict[str, list[tuple[Any, int, float, str]]] = {}
         self._ids: dict[str, list[Any]] = {}
+        id_to_rel = self._add_images(table, src)
+        if kind == "dict":
+            kind, stream = _read_coco(self.path, what)  # pass 2: the annotations
+        anns = (value for key, value in _guard(stream, self.path, what) if key == "annotation")
+        for i, ann in enumerate(anns):
+            self._add_annotation(ann, i, id_to_rel, src, kept, validate)
+
+        if split_root is not None:
+            _check_images_exist(self._anns, Path(split_root), src)
+
+    def _add_images(self, table: Mapping[Any, dict], src: str) -> dict[Any, str]:
+        """Register every image of the table with its size and no annotation yet.
+
+        Args:
+            table: :func:`_image_table`, image id -> image dict.
+            src: the JSON file, for messages.
+
+        Returns:
+            Image id -> file name relative to the split root.
+
+        Raises:
+            MaskError: a ``height``/``width`` that is not an integer, or a ``file_name`` outside
+                the split root.
+        """
         id_to_rel: dict[Any, str] = {}
         for img in table.values():
             rel = self._relative(img["file_name"], src)
@@ -355,55 +477,59 @@ class MaskIndex:
                                 "integers") from None
             self._anns.setdefault(rel, [])
             self._ids.setdefault(rel, [])
-        if kind == "dict":
-            kind, stream = _read_coco(self.path, what)  # pass 2: the annotations
-        anns = (value for key, value in _guard(stream, self.path, what) if key == "annotation")
-        for i, ann in enumerate(anns):
-            ann_name = f"annotation {ann.get('id', '#' + str(i))}" if isinstance(ann, Mapping) \
-                else f"annotation #{i}"
-            if not isinstance(ann, Mapping):
-                raise MaskError(f"{src}: {ann_name} is not an object")
-            for key in ("image_id", "category_id", "segmentation"):
-                if key not in ann:
-                    raise MaskError(f"{src}: {ann_name} lacks the field '{key}'")
-            image_id = ann["image_id"]
-            if isinstance(image_id, bool) or not isinstance(image_id, (int, str)):
-                raise MaskError(f"{src}: {ann_name} has image_id {image_id!r}; it must be an "
-                                "integer or a string")
-            rel = id_to_rel.get(image_id)
-            if rel is None and isinstance(image_id, str) and image_id.isdigit():
-                rel = id_to_rel.get(int(image_id))
-            if rel is None:
-                raise MaskError(f"{src}: {ann_name} refers to unknown image {image_id!r} (not in "
-                                f"'images')")
-            where = f"{src}: {ann_name} of image {rel}"
-            try:
-                cat, score = int(ann["category_id"]), float(ann.get("score", 1.0))
-            except (TypeError, ValueError, OverflowError):
-                raise MaskError(f"{where}: 'category_id' and 'score' must be numbers") from None
-            cat = self.category_map.get(cat, cat) if self.category_map else cat
-            kept = ((keep_classes is None or cat in keep_classes)
-                    and (score_min is None or score >= score_min)
-                    and (keep_only is None or rel in keep_only))
-            seg = ann["segmentation"]
-            if isinstance(seg, Mapping):
-                _, rle_hw = _check_rle(seg, self._hw[rel], where, full=validate and kept)
-                if self._hw[rel] is None:
-                    self._hw[rel] = rle_hw
-            elif not isinstance(seg, list):
-                _to_rle(seg, None, where)  # raises the type error
-            elif validate and kept and self._hw[rel] is not None:
-                _to_rle(seg, self._hw[rel], where)
-            self._anns[rel].append((seg if kept else None, cat, score, where))
-            self._ids[rel].append(ann.get("id", i))
+        return id_to_rel
 
-        if split_root is not None:
-            root = Path(split_root)
-            missing = sorted(rel for rel in self._anns if not (root / rel).is_file())
-            if missing:
-                shown = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
-                raise MaskError(f"{src}: {len(missing)} image(s) not found under {root}: {shown} "
-                                f"(file_name must be relative to the split root)")
+    def _add_annotation(self, ann: Any, i: int, id_to_rel: Mapping[Any, str], src: str,
+                        kept: Callable[[int, float, str], bool], validate: bool) -> None:
+        """Check one annotation and add it to its image (its segmentation only if ``kept``).
+
+        Args:
+            ann: the ``i``-th item of the JSON's annotations.
+            i: its position, the ``id`` of an annotation without one.
+            id_to_rel: :meth:`_add_images`.
+            src: the JSON file, for messages.
+            kept: :func:`_keep_rule`.
+            validate: parse a kept segmentation's run lengths or polygons now.
+
+        Raises:
+            MaskError: as :class:`MaskIndex`.
+        """
+        ann_name = _annotation_name(ann, i)
+        rel = _annotation_image(ann, ann_name, id_to_rel, src)
+        where = f"{src}: {ann_name} of image {rel}"
+        try:
+            cat, score = int(ann["category_id"]), float(ann.get("score", 1.0))
+        except (TypeError, ValueError, OverflowError):
+            raise MaskError(f"{where}: 'category_id' and 'score' must be numbers") from None
+        cat = self.category_map.get(cat, cat) if self.category_map else cat
+        keep = kept(cat, score, rel)
+        seg = ann["segmentation"]
+        self._check_segmentation(seg, rel, where, full=validate and keep)
+        self._anns[rel].append((seg if keep else None, cat, score, where))
+        self._ids[rel].append(ann.get("id", i))
+
+    def _check_segmentation(self, seg: Any, rel: str, where: str, full: bool) -> None:
+        """Check a segmentation's type and RLE size; an RLE gives an image without one its size.
+
+        Args:
+            seg: the annotation's ``segmentation``.
+            rel: its image, relative to the split root.
+            where: the annotation, for messages.
+            full: also parse the RLE's run lengths, or the polygons where the image's
+                (height, width) is known.
+
+        Raises:
+            MaskError: neither an RLE dict nor a list, a malformed or wrongly sized RLE, or (with
+                ``full``) malformed run lengths or polygons.
+        """
+        if isinstance(seg, Mapping):
+            _, rle_hw = _check_rle(seg, self._hw[rel], where, full=full)
+            if self._hw[rel] is None:
+                self._hw[rel] = rle_hw
+        elif not isinstance(seg, list):
+            _to_rle(seg, None, where)  # raises the type error
+        elif full and self._hw[rel] is not None:
+            _to_rle(seg, self._hw[rel], where)
 
     def _relative(self, file_name: str, src: str) -> str:
         """``file_name`` relative to the split root (an absolute one must lie under it)."""
