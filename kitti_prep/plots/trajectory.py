@@ -43,6 +43,31 @@ def write_trajectory_plot(path: str | os.PathLike, poses: np.ndarray, gt: np.nda
     """
     from kitti_prep.plots.figure import pyplot, save_png
 
+    poses, gt, motions = _check_inputs(poses, gt, motions)
+    plt = pyplot()
+    fig = plt.figure(figsize=(10, 11), constrained_layout=True)
+    grid = fig.add_gridspec(4, 1, height_ratios=[5, 1, 1, 0.45])
+    _draw_top_view(plt, fig, fig.add_subplot(grid[0]), poses[:, :3, 3],
+                   None if gt is None else gt[:, :3, 3], title)
+    _draw_quality(fig, grid, motions)
+    return save_png(fig, path)
+
+
+def _check_inputs(poses, gt, motions) -> tuple[np.ndarray, np.ndarray | None, list]:
+    """Check the plot's inputs and put the ground truth in the estimate's world frame.
+
+    Args:
+        poses: estimated ``T_world_cam``, shape (N, 4, 4).
+        gt: ground-truth ``T_world_cam``, shape (N, 4, 4), or None.
+        motions: N pair motions (or None entries), any iterable.
+
+    Returns:
+        ``(poses, gt, motions)``: poses (N, 4, 4) float64; gt (N, 4, 4) float64 relative to its
+        first pose (``inv(gt[0]) @ gt``), or None; motions as a list.
+
+    Raises:
+        ShapeError: wrong shapes, or lengths that differ from the estimate's.
+    """
     poses = _check_poses(poses, "poses")
     motions = list(motions)
     if len(motions) != len(poses):
@@ -52,31 +77,25 @@ def write_trajectory_plot(path: str | os.PathLike, poses: np.ndarray, gt: np.nda
         if len(gt) != len(poses):
             raise ShapeError(f"gt has {len(gt)} poses, the estimate {len(poses)}")
         gt = np.linalg.inv(gt[0]) @ gt
-    plt = pyplot()
-    from matplotlib.collections import LineCollection
+    return poses, gt, motions
 
-    est = poses[:, :3, 3]
-    frames = np.arange(len(poses))
-    fig = plt.figure(figsize=(10, 11), constrained_layout=True)
-    grid = fig.add_gridspec(4, 1, height_ratios=[5, 1, 1, 0.45])
-    ax = fig.add_subplot(grid[0])
-    if gt is not None:
-        ref = gt[:, :3, 3]
-        err = np.linalg.norm(est - ref, axis=1)
-        ax.plot(ref[:, 0], ref[:, 2], "--", color="0.45", linewidth=1.5, label="ground truth")
-        pts = est[:, [0, 2]].reshape(-1, 1, 2)
-        segs = np.concatenate([pts[:-1], pts[1:]], axis=1)
-        lc = LineCollection(segs, cmap="plasma", linewidth=2.5)
-        lc.set_array(0.5 * (err[:-1] + err[1:]) if len(err) > 1 else err)
-        ax.add_collection(lc)
-        ax.plot([], [], color=plt.get_cmap("plasma")(0.6), linewidth=2.5, label="estimate")
-        fig.colorbar(lc, ax=ax, label="position error (m)", shrink=0.8)
-        travelled = float(np.sum(np.linalg.norm(np.diff(ref, axis=0), axis=1)))
-        ax.set_title(f"{title}  {len(poses)} frames, {travelled:.1f} m; final error {err[-1]:.2f} m, "
-                     f"max {err.max():.2f} m".strip())
+
+def _draw_top_view(plt, fig, ax, est: np.ndarray, ref: np.ndarray | None, title: str) -> None:
+    """Draw the trajectory seen from above (x right, z forward) on ``ax``.
+
+    Args:
+        plt: the ``matplotlib.pyplot`` module.
+        fig: the figure, for the colour bar.
+        ax: the axes to draw on.
+        est: estimated camera positions, shape (N, 3), metres in the world frame.
+        ref: ground-truth camera positions in the same frame, shape (N, 3), or None.
+        title: the figure title, followed by the frame count (and the errors with ``ref``).
+    """
+    if ref is not None:
+        _draw_against_gt(plt, fig, ax, est, ref, title)
     else:
         ax.plot(est[:, 0], est[:, 2], color="C0", linewidth=2.0, label="estimate")
-        ax.set_title(f"{title}  {len(poses)} frames (no ground truth)".strip())
+        ax.set_title(f"{title}  {len(est)} frames (no ground truth)".strip())
     ax.plot(est[0, 0], est[0, 2], "o", color="green", markersize=8, label="start")
     ax.plot(est[-1, 0], est[-1, 2], "s", color="black", markersize=7, label="end")
     ax.set_xlabel("x (m, right)")
@@ -86,6 +105,44 @@ def write_trajectory_plot(path: str | os.PathLike, poses: np.ndarray, gt: np.nda
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best")
 
+
+def _draw_against_gt(plt, fig, ax, est: np.ndarray, ref: np.ndarray, title: str) -> None:
+    """Draw GT dashed grey and the estimate coloured by its position error, with a colour bar.
+
+    Args:
+        plt: the ``matplotlib.pyplot`` module.
+        fig: the figure, for the colour bar.
+        ax: the axes to draw on.
+        est: estimated camera positions, shape (N, 3), metres.
+        ref: ground-truth camera positions, shape (N, 3), metres, in the frame of ``est``.
+        title: the figure title, followed by frames, distance travelled and errors (metres).
+    """
+    from matplotlib.collections import LineCollection
+
+    err = np.linalg.norm(est - ref, axis=1)
+    ax.plot(ref[:, 0], ref[:, 2], "--", color="0.45", linewidth=1.5, label="ground truth")
+    pts = est[:, [0, 2]].reshape(-1, 1, 2)
+    segs = np.concatenate([pts[:-1], pts[1:]], axis=1)
+    lc = LineCollection(segs, cmap="plasma", linewidth=2.5)
+    lc.set_array(0.5 * (err[:-1] + err[1:]) if len(err) > 1 else err)
+    ax.add_collection(lc)
+    ax.plot([], [], color=plt.get_cmap("plasma")(0.6), linewidth=2.5, label="estimate")
+    fig.colorbar(lc, ax=ax, label="position error (m)", shrink=0.8)
+    travelled = float(np.sum(np.linalg.norm(np.diff(ref, axis=0), axis=1)))
+    ax.set_title(f"{title}  {len(est)} frames, {travelled:.1f} m; final error {err[-1]:.2f} m, "
+                 f"max {err.max():.2f} m".strip())
+
+
+def _draw_quality(fig, grid, motions: list) -> None:
+    """Draw the per-frame VO quality in rows 1 to 3 of ``grid``: inliers, RMSE, not-ok flags.
+
+    Args:
+        fig: the figure.
+        grid: its (4, 1) grid spec; row 0 holds the top view.
+        motions: N :class:`~kitti_prep.sample.PairMotion` or None (no pair: a gap in the
+            curves, not flagged), frame i's motion from frame i-1.
+    """
+    frames = np.arange(len(motions))
     inliers = np.array([m.inliers if m is not None else np.nan for m in motions], float)
     rmse = np.array([m.rmse if m is not None else np.nan for m in motions], float)
     bad = np.array([m is not None and not m.ok for m in motions])
@@ -102,7 +159,7 @@ def write_trajectory_plot(path: str | os.PathLike, poses: np.ndarray, gt: np.nda
     ax_ok.scatter(frames[bad], np.zeros(bad.sum()), marker="|", color="red", s=160, linewidths=2)
     ax_ok.set_yticks([])
     ax_ok.set_ylabel("ok", rotation=0, ha="right", va="center")
-    ax_ok.set_xlabel(f"frame ({int(bad.sum())} of {max(len(poses) - 1, 0)} pairs flagged not ok, red)")
+    ax_ok.set_xlabel(f"frame ({int(bad.sum())} of {max(len(motions) - 1, 0)} pairs flagged not ok, "
+                     "red)")
     for a in (ax_in, ax_rm):
         a.tick_params(labelbottom=False)
-    return save_png(fig, path)
