@@ -25,8 +25,12 @@ The rule (DESIGN.md, Instances), in order:
    and magnitude (``max_speed_ratio``) and, where the weak IoU is under 0.25 away from the image
    border, the weak side's mask moved by the solid side's motion fits t's mask (a neighbour
    overlapping by chance must not be taken); or when its triplet fits on both sides and
-   the motion of the centre or of a box edge agrees. Without ``predicted_candidates`` a low IoU
-   (>= ``iou_low``) is accepted on the motion check alone. Else it is dropped as ``motion``.
+   the motion of the centre or of a box edge agrees, unless a side's partner overlaps t's mask
+   less than ``iou_low`` while a mask of that side left without a partner overlaps it by at
+   least ``iou_low``, and more, and moves like it (the object's own mask, cut so that its step
+   was misjudged, is left and a neighbour was taken on the fit). Without
+   ``predicted_candidates`` a low IoU (>= ``iou_low``) is accepted on the motion check alone.
+   Else it is dropped as ``motion``.
    The points the motion check compares are set by ``motion_reference``: the mask centres
    (``"centre"``); along an axis where the masks touch one image border, the bounding-box edge
    inside the image (``"border"``); the same where a nearer mask of the same frame covers one
@@ -287,6 +291,37 @@ def _weak_side_fits(prev: list[_Inst], cur: list[_Inst], nxt: list[_Inst],
     return masked_fit(nxt, l, (-int(d[0]), -int(d[1])), cur, i, hw) >= params.fit_min
 
 
+def _own_mask_left(trio: tuple[_Inst, _Inst, _Inst], side: int, side_insts: list[_Inst],
+                   iou_row: np.ndarray, partner: int, used: set[int], params: AlignParams) -> bool:
+    """Whether the object's own mask of one side is left over while a neighbour's was taken.
+
+    True when the side's partner overlaps t's mask less than ``iou_low`` (it was taken on the
+    fit alone: a neighbour moved by a step that a misjudged, cut mask makes plausible) and a mask
+    of that side that no instance of t took overlaps t's mask by at least ``iou_low``, and more,
+    with a motion through t's mask and the other side's partner that agrees
+    (:func:`motion_agrees` on the ``motion_reference`` points). A spurious mask or a slow
+    neighbour lying on a fast car's mask does not move like it, and does not count.
+
+    Args:
+        trio: the assigned masks of t-1, t, t+1; side: 0 (t-1) or 2 (t+1), the side tested.
+        side_insts: the masks of that side; iou_row: their IoU with t's mask, shape (P,), -1
+            where incompatible; partner: the assigned one; used: those assigned to any
+            instance of t.
+    """
+    own = iou_row[partner]
+    if own >= params.iou_low:
+        return False
+    for j, v in enumerate(iou_row):
+        if j in used or v < params.iou_low or v <= own:
+            continue
+        alt = list(trio)
+        alt[side] = side_insts[j]
+        if any(motion_agrees(*pts, params)
+               for pts in _reference_points(tuple(alt), params.motion_reference)):
+            return True
+    return False
+
+
 def motion_agrees(c_prev: np.ndarray, c_t: np.ndarray, c_next: np.ndarray,
                   params: AlignParams) -> bool:
     """Whether the centre motions t-1 -> t and t -> t+1 agree in direction and magnitude.
@@ -399,6 +434,7 @@ def align_triplet(masks_prev: Sequence[InstanceMask], masks_t: Sequence[Instance
     p_iou = np.where(p_idx >= 0, iou_p[rows, p_idx] if len(prev_t) else 0.0, 0.0)
     n_iou = np.where(n_idx >= 0, iou_n[rows, n_idx] if len(next_t) else 0.0, 0.0)
 
+    used_p, used_n = {int(j) for j in p_idx if j >= 0}, {int(j) for j in n_idx if j >= 0}
     accepted = []
     for i, inst in enumerate(cur):
         if p_idx[i] < 0 or n_idx[i] < 0:
@@ -420,7 +456,11 @@ def align_triplet(masks_prev: Sequence[InstanceMask], masks_t: Sequence[Instance
             if not ok and params.predicted_candidates:
                 ok = (fits.get((i, int(p_idx[i]), int(n_idx[i])), 0.0) >= params.fit_min
                       and any(motion_agrees(*pts, params)
-                              for pts in _reference_points(trio, "edges")))
+                              for pts in _reference_points(trio, "edges"))
+                      and not _own_mask_left(trio, 0, prev_t, iou_p[i], int(p_idx[i]), used_p,
+                                             params)
+                      and not _own_mask_left(trio, 2, next_t, iou_n[i], int(n_idx[i]), used_n,
+                                             params))
             if not ok:
                 dropped["motion"] += 1
                 continue

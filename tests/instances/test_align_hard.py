@@ -111,3 +111,30 @@ def test_align_new_params_errors():
     with pytest.raises(ConfigError, match="predicted_candidates must be true or false, got 1"):
         AlignParams.from_dict({"predicted_candidates": 1})
     assert AlignParams.from_dict({"fit_min": 1, "occlusion_order": "bottom"}).fit_min == 1.0
+
+
+def _car_and_neighbour(own_prev: tuple[int, int]):
+    """Car A drives left 50 px/frame (t: columns 300-399, t+1: 250-349, IoU 0.33); at t-1 a
+    neighbour B (columns 400-499, IoU 0 with A at t) comes first, then a mask of columns
+    ``own_prev`` (start, width). B moved by the step it makes with A's mask of t+1 fits A at t
+    (0.6 on both sides), and the centre motions through B agree (-100, then -50 px)."""
+    u, w = own_prev
+    return [[car(150, 400, h=50, w=100), car(150, u, h=50, w=w)],
+            [car(150, 300, h=50, w=100)], [car(150, 250, h=50, w=100)]]
+
+
+def test_align_partly_hidden_car_does_not_take_a_neighbour_while_its_own_mask_is_left():
+    # A's own mask of t-1 is its visible left part, columns 360-389 (IoU 0.3 with t, centre
+    # motion -25 then -50 px: it moves like A), which misjudges A's step, so A's own triplet
+    # does not fit and B's does; the fit alone must not give A the neighbour (A is dropped)
+    res = align_triplet(*_car_and_neighbour((360, 30)), image_hw=HW)
+    assert len(res.classes) == 0 and res.dropped["motion"] == 1
+
+
+def test_align_fast_car_keeps_its_fitting_mask_over_a_mask_that_does_not_move_like_it():
+    # the same triplet with B as A's own mask of t-1 (100 px, then 50 px): the mask left over,
+    # columns 345-374 (IoU 0.3 with t), moves -10 then -50 px, unlike A (a spurious mask, or a
+    # parked car whose detection at t is missing), and does not count
+    res = align_triplet(*_car_and_neighbour((345, 30)), image_hw=HW)
+    assert res.sources.tolist() == [[0, 0, 0]]
+    assert res.ious[0, 0] < AlignParams().iou_low
