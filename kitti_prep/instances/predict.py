@@ -8,7 +8,9 @@ The fit is an IoU that does not count the pixels another detection covers (at t,
 source frame once moved by ``d``): a partly hidden object is compared on its visible part only,
 and the part an occluder hides is neither evidence for nor against it. The reference points are
 the mask centres and, per axis, the bounding-box edge away from a side cut by the image border or
-by a nearer mask (see :mod:`kitti_prep.instances.occlusion`); the better of the two counts.
+by a nearer mask (see :mod:`kitti_prep.instances.occlusion`), and along an axis where an outer
+mask is cut on both sides, no step at all (nothing of it measures the step there); the best
+counts.
 
 A triplet fits when both fits reach ``AlignParams.fit_min``: the match is confirmed by consistent
 motion on both sides of t, so a neighbour cannot be taken by a coincidence of one side.
@@ -68,22 +70,33 @@ def step_references(trio: tuple[Inst, Inst, Inst]) -> list[np.ndarray]:
     """Reference points (u, v) of t-1 and t+1 for the step estimate: the centres, and per axis the
     bounding-box edge away from a cut side (when one side is cut in any of the three frames).
 
+    Where the mask of t-1 or t+1 is cut on both sides of an axis (a parked car seen between two
+    passing ones), neither its centre nor an edge moves with the object along that axis, so the
+    still step is tried too: the same point in both frames along it, the centres along the other.
+
     Returns:
-        One or two arrays of shape (2, 2): rows t-1 and t+1, columns (u, v).
+        One to three arrays of shape (2, 2): rows t-1 and t+1, columns (u, v).
     """
     p, c, n = trio
     centre = np.stack([p.centre, n.centre]).astype(np.float64)
     ref = centre.copy()
+    still = None
     for axis, (lo, hi) in enumerate(((0, 1), (2, 3))):
         lo_cut = any(x.touch[lo] for x in trio)
         hi_cut = any(x.touch[hi] for x in trio)
+        if any(x.touch[lo] and x.touch[hi] for x in (p, n)):  # no point of it moves with it
+            still = centre.copy() if still is None else still
+            still[:, axis] = 0.0
         if lo_cut == hi_cut:
             continue
         if hi_cut:  # the low edge moves with the object
             ref[:, axis] = [p.x0 if axis == 0 else p.y0, n.x0 if axis == 0 else n.y0]
         else:
             ref[:, axis] = [(p.x1 if axis == 0 else p.y1) - 1, (n.x1 if axis == 0 else n.y1) - 1]
-    return [centre] if np.array_equal(ref, centre) else [centre, ref]
+    out = [centre] if np.array_equal(ref, centre) else [centre, ref]
+    if still is not None:
+        out.append(still)
+    return out
 
 
 def triplet_fits(cur: list[Inst], prev: list[Inst], nxt: list[Inst], compatible: np.ndarray,

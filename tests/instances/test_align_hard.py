@@ -138,3 +138,24 @@ def test_align_fast_car_keeps_its_fitting_mask_over_a_mask_that_does_not_move_li
     res = align_triplet(*_car_and_neighbour((345, 30)), image_hw=HW)
     assert res.sources.tolist() == [[0, 0, 0]]
     assert res.ious[0, 0] < AlignParams().iou_low
+
+
+def test_align_parked_car_between_two_occluders_is_kept_by_a_still_step():
+    # parked car A (columns 300-399) between two nearer cars: the left one uncovers it (A shows
+    # columns 370-399, 310-399, 305-399), the right one covers it from column 340 at t+1, so A's
+    # mask of t+1 is cut on both sides and its centre moves -30 and -33 px: that step misplaces
+    # A's mask of t-1 (fit 0.48); the still step on that axis fits both sides
+    def a(lo, hi):
+        m = box(150, 300, 50, 100)
+        m[:, :lo] = False
+        m[:, hi:] = False
+        return InstanceMask(m, 3, 0.9)
+
+    def near(u):
+        return car(140, u, h=90, w=150, score=0.95)
+
+    frames = [[a(370, 400), near(220), near(500)], [a(310, 400), near(160), near(420)],
+              [a(305, 340), near(155), near(340)]]
+    res = align_triplet(*frames, image_hw=HW)
+    assert [0, 0, 0] in res.sources.tolist()
+    assert res.ious[res.sources.tolist().index([0, 0, 0])].max() < AlignParams().iou_high
