@@ -9,8 +9,8 @@ source frame once moved by ``d``): a partly hidden object is compared on its vis
 and the part an occluder hides is neither evidence for nor against it. The reference points are
 the mask centres and, per axis, the bounding-box edge away from a side cut by the image border or
 by a nearer mask (see :mod:`kitti_prep.instances.occlusion`), and along an axis where an outer
-mask is cut on both sides, no step at all (nothing of it measures the step there); the best
-counts.
+mask is cut on both sides, no step at all (nothing of it measures the step there), provided the
+outer frames agree: t-1's mask moved by ``2 d`` fits t+1's mask; the best counts.
 
 A triplet fits when both fits reach ``AlignParams.fit_min``: the match is confirmed by consistent
 motion on both sides of t, so a neighbour cannot be taken by a coincidence of one side.
@@ -71,31 +71,41 @@ def step_references(trio: tuple[Inst, Inst, Inst]) -> list[np.ndarray]:
     bounding-box edge away from a cut side (when one side is cut in any of the three frames).
 
     Where the mask of t-1 or t+1 is cut on both sides of an axis (a parked car seen between two
-    passing ones), neither its centre nor an edge moves with the object along that axis, so the
-    still step is tried too: the same point in both frames along it, the centres along the other.
+    passing ones, a car seen through a gap), neither its centre nor an edge moves with the object
+    along that axis, so each of those points is also tried with the still step along that axis
+    (the same value in both frames), and along each such axis alone when there are two.
+    :func:`triplet_fits` takes such a step only where t-1's mask moved by twice it fits t+1's.
 
     Returns:
-        One to three arrays of shape (2, 2): rows t-1 and t+1, columns (u, v).
+        One to eight arrays of shape (2, 2): rows t-1 and t+1, columns (u, v).
     """
+    return [r for r, _ in _references(trio)]
+
+
+def _references(trio: tuple[Inst, Inst, Inst]) -> list[tuple[np.ndarray, bool]]:
+    """:func:`step_references`, each with whether it takes the still step along an axis."""
     p, c, n = trio
     centre = np.stack([p.centre, n.centre]).astype(np.float64)
     ref = centre.copy()
-    still = None
+    still = []  # the axes along which an outer mask is cut on both sides
     for axis, (lo, hi) in enumerate(((0, 1), (2, 3))):
+        if any(x.touch[lo] and x.touch[hi] for x in (p, n)):  # no point of it moves with it
+            still.append(axis)
         lo_cut = any(x.touch[lo] for x in trio)
         hi_cut = any(x.touch[hi] for x in trio)
-        if any(x.touch[lo] and x.touch[hi] for x in (p, n)):  # no point of it moves with it
-            still = centre.copy() if still is None else still
-            still[:, axis] = 0.0
         if lo_cut == hi_cut:
             continue
         if hi_cut:  # the low edge moves with the object
             ref[:, axis] = [p.x0 if axis == 0 else p.y0, n.x0 if axis == 0 else n.y0]
         else:
             ref[:, axis] = [(p.x1 if axis == 0 else p.y1) - 1, (n.x1 if axis == 0 else n.y1) - 1]
-    out = [centre] if np.array_equal(ref, centre) else [centre, ref]
-    if still is not None:
-        out.append(still)
+    bases = [centre] if np.array_equal(ref, centre) else [centre, ref]
+    out = [(b, False) for b in bases]
+    for axes in ([still[0]], [still[1]], still) if len(still) == 2 else [still] * len(still):
+        for base in bases:
+            r = base.copy()
+            r[:, axes] = 0.0
+            out.append((r, True))
     return out
 
 
@@ -145,9 +155,11 @@ def triplet_fits(cur: list[Inst], prev: list[Inst], nxt: list[Inst], compatible:
         for j, l in zip(*np.nonzero(ok)):
             j, l = int(j), int(l)
             best = 0.0
-            for ref in step_references((prev[j], c, nxt[l])):
+            for ref, still in _references((prev[j], c, nxt[l])):
                 half = (ref[1] - ref[0]) / 2
                 d = (int(round(float(half[0]))), int(round(float(half[1]))))
+                if still and masked_fit(prev, j, (2 * d[0], 2 * d[1]), nxt, l, hw) < fit_min:
+                    continue  # a still step must map t-1's mask onto t+1's (outer frames only)
                 fit_p = masked_fit(prev, j, d, cur, i, hw)
                 if fit_p < fit_min or fit_p <= best:
                     continue

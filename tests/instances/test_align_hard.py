@@ -141,10 +141,32 @@ def test_align_fast_car_keeps_its_fitting_mask_over_a_mask_that_does_not_move_li
 
 
 def test_align_parked_car_between_two_occluders_is_kept_by_a_still_step():
-    # parked car A (columns 300-399) between two nearer cars: the left one uncovers it (A shows
-    # columns 370-399, 310-399, 305-399), the right one covers it from column 340 at t+1, so A's
-    # mask of t+1 is cut on both sides and its centre moves -30 and -33 px: that step misplaces
-    # A's mask of t-1 (fit 0.48); the still step on that axis fits both sides
+    # parked car A (columns 200-399) between two nearer cars: the left one uncovers it (A shows
+    # columns 380-399, 200-399, 307-385), the right one covers it from column 386 at t+1, so A's
+    # mask of t+1 is cut on both sides: its centre step (-22 px) misplaces A's mask of t-1 (fit
+    # 0.48), and A used to take the left car's mask of t-1; the still step fits both sides and
+    # maps A's mask of t-1 onto its mask of t+1
+    def a(lo, hi):
+        m = box(150, 200, 50, 200)
+        m[:, :lo] = False
+        m[:, hi:] = False
+        return InstanceMask(m, 3, 0.9)
+
+    def near(u, w=150):
+        return car(140, u, h=90, w=w, score=0.95)
+
+    frames = [[a(380, 400), near(180, 200), near(700)], [a(200, 400), near(0, 200), near(540)],
+              [a(307, 386), near(107, 200), near(386)]]
+    res = align_triplet(*frames, image_hw=HW)
+    assert [0, 0, 0] in res.sources.tolist()
+    assert res.ious[res.sources.tolist().index([0, 0, 0])].max() < AlignParams().iou_high
+    assert all(s[0] == 0 for s in res.sources.tolist() if s[1] == 0)
+
+
+def test_align_still_step_is_refused_when_the_outer_masks_do_not_agree():
+    # the same kind of parked car, its masks of t-1 (columns 370-399) and t+1 (305-339) disjoint:
+    # nothing of the outer frames says it stands still (t's mask would fit either step), so
+    # the still step is not tried and the car, without a solid IoU on either side, is dropped
     def a(lo, hi):
         m = box(150, 300, 50, 100)
         m[:, :lo] = False
@@ -157,5 +179,4 @@ def test_align_parked_car_between_two_occluders_is_kept_by_a_still_step():
     frames = [[a(370, 400), near(220), near(500)], [a(310, 400), near(160), near(420)],
               [a(305, 340), near(155), near(340)]]
     res = align_triplet(*frames, image_hw=HW)
-    assert [0, 0, 0] in res.sources.tolist()
-    assert res.ious[res.sources.tolist().index([0, 0, 0])].max() < AlignParams().iou_high
+    assert 0 not in res.sources[:, 1].tolist() and res.dropped["motion"] == 1
