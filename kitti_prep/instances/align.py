@@ -373,6 +373,29 @@ def align_triplet(masks_prev: Sequence[InstanceMask], masks_t: Sequence[Instance
         MaskError: a mask whose shape is not ``image_hw``.
     """
     params = params or AlignParams()
+    hw, homographies = _check_geometry(image_hw, params, T_src_tgt, K)
+    (prev, cur, nxt), dropped = filter_triplet(masks_prev, masks_t, masks_next, hw, params)
+    if params.motion_reference == "occlusion" or params.predicted_candidates:
+        for insts in (prev, cur, nxt):
+            mark_occluded_sides(insts, params.occlusion_order,
+                                sides=params.motion_reference == "occlusion")
+    prev_t, next_t = _in_t(prev, homographies[0], hw), _in_t(nxt, homographies[1], hw)
+    m = _match(cur, prev_t, next_t, hw, params)
+    accepted = _accepted(m, cur, prev_t, next_t, hw, params, dropped)
+    accepted.sort(key=lambda x: (-cur[x[0]].area, cur[x[0]].index))
+    if len(accepted) > _MAX_IDS:
+        dropped["overflow"] += len(accepted) - _MAX_IDS
+        accepted = accepted[:_MAX_IDS]
+    return _paint(accepted, (prev, cur, nxt), m, hw, dropped)
+
+
+def _check_geometry(image_hw, params: AlignParams, T_src_tgt, K):
+    """``(hw, homographies)``: the image size and, per outer frame, the rotation homography
+    ``x_src ~ H x_t`` (3, 3) to compensate, or None.
+
+    Raises:
+        ShapeError: bad ``image_hw``, ``T_src_tgt`` or ``K`` shape.
+    """
     if len(image_hw) != 2 or min(image_hw) <= 0:
         raise ShapeError(f"image_hw must be a positive (height, width), got {image_hw!r}")
     hw = (int(image_hw[0]), int(image_hw[1]))
@@ -386,28 +409,64 @@ def align_triplet(masks_prev: Sequence[InstanceMask], masks_t: Sequence[Instance
             raise ShapeError(f"K must have shape (3, 3), got {Km.shape}")
         if np.all(np.isfinite(T)):
             homographies = [_rotation_homography(T[0], Km), _rotation_homography(T[1], Km)]
+    return hw, homographies
 
+
+def filter_triplet(masks_prev: Sequence[InstanceMask], masks_t: Sequence[InstanceMask],
+                   masks_next: Sequence[InstanceMask], hw: tuple[int, int],
+                   params: AlignParams) -> tuple[list[list[_Inst]], dict[str, int]]:
+    """The detections of t-1, t and t+1 that pass the class, score and area rules.
+
+    Args:
+        masks_prev, masks_t, masks_next: detections, masks (H, W) bool of size ``hw``.
+        hw: (height, width).
+        params: the rules' thresholds.
+
+    Returns:
+        ``(kept, dropped)``: the kept instances of each frame (three lists) and the drop counts
+        per rule of :data:`DROP_RULES` (all rules present, the filter rules counted).
+
+    Raises:
+        MaskError: a mask whose shape is not ``hw``.
+    """
     dropped = {rule: 0 for rule in DROP_RULES}
     min_area = params.min_area_for(hw)
-    prev = _filter(masks_prev, hw, params, min_area, dropped, "t-1")
-    cur = _filter(masks_t, hw, params, min_area, dropped, "t")
-    nxt = _filter(masks_next, hw, params, min_area, dropped, "t+1")
-    if params.motion_reference == "occlusion" or params.predicted_candidates:
-        for insts in (prev, cur, nxt):
-            mark_occluded_sides(insts, params.occlusion_order,
-                                sides=params.motion_reference == "occlusion")
+    kept = [_filter(m, hw, params, min_area, dropped, name)
+            for m, name in ((masks_prev, "t-1"), (masks_t, "t"), (masks_next, "t+1"))]
+    return kept, dropped
 
-    def in_t(insts: list[_Inst], H: np.ndarray | None) -> list[_Inst]:
-        if H is None:
-            return insts
-        out = []
-        for inst in insts:
-            w = _warp_into_t(inst, H, hw)
-            # An instance rotated out of view keeps its unwarped crop (it cannot match well).
-            out.append(w if w is not None else inst)
-        return out
 
-    prev_t, next_t = in_t(prev, homographies[0]), in_t(nxt, homographies[1])
+def _in_t(insts: list[_Inst], H: np.ndarray | None, hw: tuple[int, int]) -> list[_Inst]:
+    """The instances of an outer frame warped into frame t by the rotation ``H`` (or as they
+    are); one rotated out of view keeps its unwarped crop (it cannot match well)."""
+    if H is None:
+        return insts
+    out = []
+    for inst in insts:
+        w = _warp_into_t(inst, H, hw)
+        out.append(w if w is not None else inst)
+    return out
+
+
+@dataclass
+class _Matches:
+    """Partners of t's instances: ``p_idx``/``n_idx`` (N,) index into t-1 / t+1 (-1: none),
+    ``iou_p``/``iou_n`` the IoU matrices (N, P) / (N, Q), ``p_iou``/``n_iou`` (N,) the IoU with
+    the partner (0 without), ``fits`` the predicted-mask fit of tried (i, j, k) triplets."""
+
+    p_idx: np.ndarray
+    n_idx: np.ndarray
+    iou_p: np.ndarray
+    iou_n: np.ndarray
+    p_iou: np.ndarray
+    n_iou: np.ndarray
+    fits: dict[tuple[int, int, int], float]
+
+
+def _match(cur: list[_Inst], prev_t: list[_Inst], next_t: list[_Inst], hw: tuple[int, int],
+           params: AlignParams) -> _Matches:
+    """Assign each instance of t a partner at t-1 and at t+1 (IoU, predicted-mask fits and the
+    constant-velocity refinement)."""
     iou_p, iou_n = _iou_matrix(cur, prev_t, params), _iou_matrix(cur, next_t, params)
     fits: dict[tuple[int, int, int], float] = {}
     if params.predicted_candidates and cur and prev_t and next_t:
@@ -433,15 +492,24 @@ def align_triplet(masks_prev: Sequence[InstanceMask], masks_t: Sequence[Instance
     rows = np.arange(len(cur))
     p_iou = np.where(p_idx >= 0, iou_p[rows, p_idx] if len(prev_t) else 0.0, 0.0)
     n_iou = np.where(n_idx >= 0, iou_n[rows, n_idx] if len(next_t) else 0.0, 0.0)
+    return _Matches(p_idx, n_idx, iou_p, iou_n, p_iou, n_iou, fits)
 
-    used_p, used_n = {int(j) for j in p_idx if j >= 0}, {int(j) for j in n_idx if j >= 0}
+
+def _accepted(m: _Matches, cur: list[_Inst], prev_t: list[_Inst], next_t: list[_Inst],
+              hw: tuple[int, int], params: AlignParams,
+              dropped: dict[str, int]) -> list[tuple[int, int, int]]:
+    """The ``(i, j_prev, j_next)`` triplets that pass the motion rules; counts the others in
+    ``dropped`` (``unmatched``, ``motion``)."""
+    used_p = {int(j) for j in m.p_idx if j >= 0}
+    used_n = {int(j) for j in m.n_idx if j >= 0}
     accepted = []
     for i, inst in enumerate(cur):
-        if p_idx[i] < 0 or n_idx[i] < 0:
+        if m.p_idx[i] < 0 or m.n_idx[i] < 0:
             dropped["unmatched"] += 1
             continue
-        trio = (prev_t[p_idx[i]], inst, next_t[n_idx[i]])
-        lo, hi = sorted((p_iou[i], n_iou[i]))
+        jp, jn = int(m.p_idx[i]), int(m.n_idx[i])
+        trio = (prev_t[jp], inst, next_t[jn])
+        lo, hi = sorted((m.p_iou[i], m.n_iou[i]))
         if lo < params.iou_high:
             # one solid side and a consistent motion, as before; where neither side is solid,
             # the predicted masks must fit on both sides and the motion agree
@@ -451,32 +519,34 @@ def align_triplet(masks_prev: Sequence[InstanceMask], masks_t: Sequence[Instance
                           for pts in _reference_points(trio, params.motion_reference)))
             if ok and params.predicted_candidates and lo < _WEAK_IOU and not _at_border(trio, hw):
                 # the weak side's mask, moved by the solid side's motion, must fit t's mask
-                ok = _weak_side_fits(prev_t, cur, next_t, (int(p_idx[i]), i, int(n_idx[i])),
-                                     p_iou[i] < n_iou[i], hw, params)
+                ok = _weak_side_fits(prev_t, cur, next_t, (jp, i, jn), m.p_iou[i] < m.n_iou[i],
+                                     hw, params)
             if not ok and params.predicted_candidates:
-                ok = (fits.get((i, int(p_idx[i]), int(n_idx[i])), 0.0) >= params.fit_min
+                ok = (m.fits.get((i, jp, jn), 0.0) >= params.fit_min
                       and any(motion_agrees(*pts, params)
                               for pts in _reference_points(trio, "edges"))
-                      and not _own_mask_left(trio, 0, prev_t, iou_p[i], int(p_idx[i]), used_p,
-                                             params)
-                      and not _own_mask_left(trio, 2, next_t, iou_n[i], int(n_idx[i]), used_n,
-                                             params))
+                      and not _own_mask_left(trio, 0, prev_t, m.iou_p[i], jp, used_p, params)
+                      and not _own_mask_left(trio, 2, next_t, m.iou_n[i], jn, used_n, params))
             if not ok:
                 dropped["motion"] += 1
                 continue
-        accepted.append((i, int(p_idx[i]), int(n_idx[i])))
-    accepted.sort(key=lambda x: (-cur[x[0]].area, cur[x[0]].index))
-    if len(accepted) > _MAX_IDS:
-        dropped["overflow"] += len(accepted) - _MAX_IDS
-        accepted = accepted[:_MAX_IDS]
+        accepted.append((i, jp, jn))
+    return accepted
 
-    m = len(accepted)
+
+def _paint(accepted: list[tuple[int, int, int]], frames: tuple[list[_Inst], ...], m: _Matches,
+           hw: tuple[int, int], dropped: dict[str, int]) -> AlignResult:
+    """The result: accepted triplet ``k`` becomes id ``k + 1`` in the three label maps (id 1
+    painted last, so it owns overlaps), with its class (majority, t's on a tie), lowest score,
+    IoUs and source indices."""
+    prev, cur, nxt = frames
+    n = len(accepted)
     labels = np.zeros((3, *hw), np.uint8)
-    classes = np.zeros(m, np.int16)
-    scores = np.zeros(m, np.float32)
-    ious = np.zeros((m, 2), np.float32)
-    sources = np.zeros((m, 3), np.int32)
-    for k in range(m - 1, -1, -1):  # id 1 painted last: it owns overlaps
+    classes = np.zeros(n, np.int16)
+    scores = np.zeros(n, np.float32)
+    ious = np.zeros((n, 2), np.float32)
+    sources = np.zeros((n, 3), np.int32)
+    for k in range(n - 1, -1, -1):
         i, jp, jn = accepted[k]
         trio = (prev[jp], cur[i], nxt[jn])
         for f, inst in enumerate(trio):
@@ -484,6 +554,6 @@ def align_triplet(masks_prev: Sequence[InstanceMask], masks_t: Sequence[Instance
         cls = [x.cls for x in trio]
         classes[k] = max(set(cls), key=lambda c: (cls.count(c), c == trio[1].cls))
         scores[k] = min(x.score for x in trio)
-        ious[k] = (p_iou[i], n_iou[i])
+        ious[k] = (m.p_iou[i], m.n_iou[i])
         sources[k] = (trio[0].index, trio[1].index, trio[2].index)
     return AlignResult(labels, classes, scores, ious, sources, dropped)

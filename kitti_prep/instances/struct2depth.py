@@ -21,7 +21,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from kitti_prep.errors import ShapeError
-from kitti_prep.instances.align import DROP_RULES, AlignResult, _filter
+from kitti_prep.instances.align import AlignResult, filter_triplet
 from kitti_prep.instances.params import AlignParams
 from kitti_prep.sample import InstanceMask
 
@@ -103,10 +103,7 @@ def struct2depth_align_masks(masks_prev: Sequence[InstanceMask], masks_t: Sequen
     """
     params = params or AlignParams()
     hw = (int(image_hw[0]), int(image_hw[1]))
-    dropped = {rule: 0 for rule in DROP_RULES}
-    min_area = params.min_area_for(hw)
-    kept = [_filter(m, hw, params, min_area, dropped, name)
-            for m, name in ((masks_prev, "t-1"), (masks_t, "t"), (masks_next, "t+1"))]
+    kept, dropped = filter_triplet(masks_prev, masks_t, masks_next, hw, params)
     if max(len(k) for k in kept) > 255:
         raise ShapeError("more than 255 instances in one frame do not fit a uint8 label map")
     segs = []
