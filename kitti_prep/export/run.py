@@ -94,7 +94,7 @@ def export(shards: str | os.PathLike, out: str | os.PathLike, fmt: str, *, image
         lists = _run_tasks(_struct2depth_task, _shard_tasks(ds, keys), ds, out, image_format,
                            workers, progress, len(keys), subset)
     else:
-        lists = _run_tasks(_sfmlearner_task, _run_groups(keys), ds, out, image_format,
+        lists = _run_tasks(_sfmlearner_task, consecutive_runs(keys), ds, out, image_format,
                            workers, progress, len(keys), subset)
     names = {"monodepth2": ("train_files.txt", "val_files.txt")}.get(fmt, ("train.txt", "val.txt"))
     for name, sub in zip(names, ("train", "val")):
@@ -140,7 +140,7 @@ def _shard_tasks(ds, keys) -> list[list[str]]:
     return list(by_shard.values())
 
 
-def _run_groups(keys) -> list[list[str]]:
+def consecutive_runs(keys) -> list[list[str]]:
     """The keys cut into runs of consecutive centre frames of one sequence."""
     runs: list[list[str]] = []
     last = None

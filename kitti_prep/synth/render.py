@@ -28,8 +28,11 @@ NEAR = 0.3
 FAR = 250.0
 FAR_GROUND = 160.0  # road pieces beyond this arc length ahead are not looked up (straight extension)
 SUN = np.array([0.35, -0.45, 0.82]) / np.linalg.norm([0.35, -0.45, 0.82])
-_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], np.float64)
-_EDGES = [(i, j) for i in range(8) for j in range(i + 1, 8) if np.sum(_SIGNS[i] != _SIGNS[j]) == 1]
+# (8, 3): the corners of a box of half-sizes h are BOX_CORNER_SIGNS * h (box frame)
+BOX_CORNER_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)],
+                            np.float64)
+_EDGES = [(i, j) for i in range(8) for j in range(i + 1, 8)
+          if np.sum(BOX_CORNER_SIGNS[i] != BOX_CORNER_SIGNS[j]) == 1]
 
 
 @dataclass
@@ -64,6 +67,10 @@ class Renderer:
     Args:
         world: the world.
         bank: texture tiles.
+
+    Attributes:
+        part_half: half-sizes (3,) in metres of every object part, by part id (entry 0, unused,
+            is zeros): the box of part ``g`` has corners ``BOX_CORNER_SIGNS * part_half[g]``.
     """
 
     def __init__(self, world: World, bank: TextureBank):
@@ -73,11 +80,11 @@ class Renderer:
         self._static_T = np.stack([b.T_world_box for b in st]) if st else np.zeros((0, 4, 4))
         self._static_half = np.stack([b.half for b in st]) if st else np.zeros((0, 3))
         self._static_mat = [b.material for b in st]
-        self._part_half = [np.zeros(3)]
+        self.part_half = [np.zeros(3)]
         self._part_mat: list[Material] = [Material("pole", (0, 0, 0))]
         for obj in world.objects:
             for p in obj.parts:
-                self._part_half.append(np.asarray(p.half, np.float64))
+                self.part_half.append(np.asarray(p.half, np.float64))
                 self._part_mat.append(p.material)
 
     def boxes(self, t: float) -> BoxSet:
@@ -85,7 +92,7 @@ class Renderer:
         poses = self.world.part_poses(t)[1:]
         n = poses.shape[0]
         T = np.concatenate([self._static_T, poses]) if n else self._static_T
-        half = np.concatenate([self._static_half, np.array(self._part_half[1:]).reshape(-1, 3)])
+        half = np.concatenate([self._static_half, np.array(self.part_half[1:]).reshape(-1, 3)])
         part = np.concatenate([np.zeros(len(self._static_mat), np.int64), np.arange(1, n + 1)])
         return BoxSet(T, half, part, self._static_mat + self._part_mat[1:])
 
@@ -199,7 +206,7 @@ class Renderer:
             return
         T_cam_world = invert(T_world_cam)
         T_cam_box = T_cam_world[None] @ boxes.T_world_box
-        corners = _SIGNS[None] * boxes.half[:, None, :]
+        corners = BOX_CORNER_SIGNS[None] * boxes.half[:, None, :]
         pc = np.einsum("nij,nkj->nki", T_cam_box[:, :3, :3], corners) + T_cam_box[:, None, :3, 3]
         zc = pc[..., 2]
         dist = np.linalg.norm(T_cam_box[:, :3, 3], axis=1)

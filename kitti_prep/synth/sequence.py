@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from kitti_prep.geometry.se3 import invert
-from kitti_prep.synth.render import NEAR, Renderer, _SIGNS
+from kitti_prep.synth.render import BOX_CORNER_SIGNS, NEAR, Renderer
 from kitti_prep.synth.rig import Rig
 from kitti_prep.synth.scene import World
 from kitti_prep.synth.sensor import expose, exposure_gains
@@ -101,9 +101,9 @@ def outline_areas(world: World, renderer: Renderer, T_world_part: np.ndarray, T_
         hulls = []
         for j in range(len(obj.parts)):
             gid = obj.first_part + j
-            half = renderer._part_half[gid]
+            half = renderer.part_half[gid]
             pc = T_cam_world @ T_world_part[gid]
-            pts = (_SIGNS * half) @ pc[:3, :3].T + pc[:3, 3]
+            pts = (BOX_CORNER_SIGNS * half) @ pc[:3, :3].T + pc[:3, 3]
             if (pts[:, 2] <= NEAR).any():
                 continue
             uv = pts[:, :2] / pts[:, 2:3] * np.array([rig.K[0, 0], rig.K[1, 1]]) + rig.K[:2, 2]

@@ -11,7 +11,7 @@ from kitti_prep.cli import main
 from kitti_prep.errors import ConfigError
 from kitti_prep.export import export
 from kitti_prep.export.layouts import instance_colours
-from kitti_prep.export.run import _run_groups
+from kitti_prep.export.run import consecutive_runs
 from kitti_prep.shards import ShardDataset
 
 
@@ -98,7 +98,7 @@ def test_sfmlearner_export_reads_back_as_the_shards(build96, tmp_path):
 
 def test_sfmlearner_scene_folders_never_span_a_gap():
     keys = ["a/0000000005", "a/0000000006", "a/0000000009", "b/0000000001"]
-    assert _run_groups(keys) == [["a/0000000005", "a/0000000006"], ["a/0000000009"], ["b/0000000001"]]
+    assert consecutive_runs(keys) == [["a/0000000005", "a/0000000006"], ["a/0000000009"], ["b/0000000001"]]
 
 
 @pytest.mark.train
