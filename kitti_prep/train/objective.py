@@ -103,8 +103,8 @@ def stage_weights(stage: str, lambda_disp: float | None = None,
     25 from the very first step, a network trained from scratch can settle on a flat disparity
     map (the smoothness gradient is coherent while the photometric one is still noise): on the
     synthetic raw drives of an earlier ``tests/bench/bench_learning.py`` configuration (16 drives
-    x 10 frames, 96x320, independent scale heads) the depth stage stayed at the initial constant with 25 and reached D1-all 39.6 % after 750
-    steps with 0.5.
+    x 10 frames, 96x320, independent scale heads) the depth stage stayed at the initial constant
+    with 25 and reached D1-all 39.6 % after 750 steps with 0.5.
 
     Args:
         stage: ``"depth"``, ``"joint"`` or ``"objmotion"``.
