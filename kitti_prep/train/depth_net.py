@@ -140,7 +140,7 @@ class DepthNet(nn.Module):
         feats = self.encoder((images - _MEAN) / _STD)
         x = feats[-1]
         out: list[torch.Tensor | None] = [None] * len(SCALES)
-        logits: list[torch.Tensor | None] = [None] * len(SCALES)
+        coarser = None  # the logit of the scale above, for "residual"
         for k, i in enumerate(range(4, -1, -1)):
             x = F.interpolate(self.up0[k](x), scale_factor=2.0, mode="nearest")
             if i > 0:
@@ -151,9 +151,9 @@ class DepthNet(nn.Module):
             x = self.up1[k](x)
             if i in SCALES:
                 logit = self.heads[i](x)
-                if self.coarse_to_fine == "residual" and i < 3:
-                    logit = logit + F.interpolate(logits[i + 1], scale_factor=2.0,
-                                                  mode="bilinear", align_corners=False)
-                logits[i] = logit
+                if self.coarse_to_fine == "residual" and coarser is not None:
+                    logit = logit + F.interpolate(coarser, scale_factor=2.0, mode="bilinear",
+                                                  align_corners=False)
+                coarser = logit
                 out[i] = self.max_disparity * torch.sigmoid(logit)
         return out  # type: ignore[return-value]

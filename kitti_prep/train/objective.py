@@ -417,17 +417,16 @@ def forward_losses(batch: dict, depth_net: DepthNet, obj_net: ObjMotionNet | Non
 
     frames = [0, 1, 2]
     if stage == "depth":  # one stereo pair per sample: the drawn frame (t without one)
-        pick = batch["depth_frame"].to(device) if "depth_frame" in batch else None
-        frames = [1] if pick is None else [0]
-        if pick is not None:
-            rows = torch.arange(b, device=left.device)
-            left, right, aug_left = (x[rows, pick][:, None] for x in (left, right, aug_left))
+        pick = batch.get("depth_frame", torch.ones(b, dtype=torch.long)).to(left.device)
+        rows = torch.arange(b, device=left.device)
+        left, right, aug_left = (x[rows, pick][:, None] for x in (left, right, aug_left))
+        frames = [0]
     dp = run_depth_net(depth_net, aug_left, K, baseline, width, frames, stage == "objmotion",
                        weights.scale_mode)
     terms: dict[str, torch.Tensor] = {}
     if weights.lambda_lrp > 0 or weights.lambda_disp > 0:
         terms.update(stereo_terms(left, right, dp, weights))
-    extra: dict = {"depth_t": dp.of_frame(frames[0] if stage == "depth" else 1)}
+    extra: dict = {"depth_t": dp.of_frame(0 if stage == "depth" else 1)}
     if stage != "depth":
         bi, ii = select_instances(labels[:, 1], classes, weights.max_instances_per_batch)
         m = classes.shape[1]
