@@ -25,9 +25,12 @@ The chain, all on synthetic KITTI with exact ground truth (:mod:`kitti_prep.synt
 5. the row ``ego-motion only`` takes the joint stage's depth and replaces every instance motion
    by the ego-motion (what a method without ObjMotion-net would predict).
 
-``--keep`` reuses the data and runs already in ``--work`` (a run folder with its final
-checkpoint is not trained again), so a figure can be recomputed after a change of the
-evaluation alone. Wall times of each part are reported (``seconds``).
+``--keep`` reuses the data and runs already in ``--work`` when everything that made them is
+unchanged: each records its inputs (``NAME_bench_inputs.json`` beside a split's data: split,
+seed, counts and size; ``bench_inputs.json`` in a run folder: stage, steps, network, batch,
+overrides, data and the sha256 of the initial checkpoint). So a figure can be recomputed after
+a change of the evaluation alone, and a changed configuration retrains what it changes. Wall
+times of each part are reported (``seconds``).
 """
 
 from __future__ import annotations
@@ -45,7 +48,7 @@ CONFIGS = {
     # data: (sequences, frames) per split. Whole images, no crop: a crop hides where a pixel
     # sits in the image, and the ground plane's disparity is mostly a function of the row.
     "cpu": {"encoder": "resnet18", "base_width": 16, "size": (96, 320), "crop": None,
-            "batch": 2, "depth_steps": 3000, "joint_steps": 400, "raw": (96, 4),
+            "batch": 2, "depth_steps": 6000, "joint_steps": 400, "raw": (96, 4),
             "flow": (16, 3), "tracking": (2, 20), "threads": 2},
     "gpu": {"encoder": "resnet50", "base_width": 64, "size": (192, 640), "crop": None,
             "batch": 2, "depth_steps": 20000, "joint_steps": 4000, "raw": (12, 60),
@@ -56,6 +59,28 @@ CONFIGS = {
               "tracking": (1, 6), "threads": 2},
 }
 SEEDS = {"raw": 0, "flow": 1, "tracking": 2}
+
+
+INPUTS_FILE = "bench_inputs.json"
+
+
+def recorded(path: Path, inputs: dict) -> bool:
+    """Whether the record ``path`` says its result was made from exactly ``inputs``."""
+    try:
+        return json.loads(path.read_text()) == inputs
+    except (OSError, ValueError):
+        return False
+
+
+def record(path: Path, inputs: dict) -> None:
+    """Write the inputs of a result once it is complete."""
+    path.write_text(json.dumps(inputs, indent=1, sort_keys=True))
+
+
+def file_sha256(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def make_data(work: Path, cfg: dict, keep: bool) -> dict[str, Path]:
@@ -69,15 +94,19 @@ def make_data(work: Path, cfg: dict, keep: bool) -> dict[str, Path]:
     for name, split in splits.items():
         root, shards = work / f"{name}_tree", work / f"{name}_shards"
         paths[f"{name}_root"], paths[f"{name}_shards"] = root, shards
-        if keep and (shards / "manifest.json").exists():
+        n_seq, n_frames = cfg[name]
+        inputs = {"split": split, "seed": SEEDS[name], "sequences": n_seq, "frames": n_frames,
+                  "size": list(cfg["size"])}
+        stamp = work / f"{name}_{INPUTS_FILE}"
+        if keep and (shards / "manifest.json").exists() and recorded(stamp, inputs):
             continue
         shutil.rmtree(root, ignore_errors=True)
         shutil.rmtree(shards, ignore_errors=True)
-        n_seq, n_frames = cfg[name]
         kwargs = {"testing": 1} if split == "flow2015" else {}
         generate(split, root, seed=SEEDS[name], sequences=n_seq, frames=n_frames, **kwargs)
         config = load_pipeline(split).with_stage_params("resize", size=list(cfg["size"]))
         build(config, root, shards, masks=root / "masks.json")
+        record(stamp, inputs)
     return paths
 
 
@@ -95,7 +124,11 @@ def run_stage(work: Path, name: str, paths: dict, cfg: dict, stage: str, steps: 
     from kitti_prep.train import ModelConfig, TrainConfig, TripletDataset, train
 
     run = work / name
-    if keep and (run / f"checkpoint-{steps}.pt").exists():
+    inputs = {"stage": stage, "steps": steps, "encoder": cfg["encoder"],
+              "base_width": cfg["base_width"], "batch": cfg["batch"], "crop": cfg["crop"],
+              "overrides": overrides, "init_sha256": file_sha256(init) if init else None,
+              "data": json.loads((work / f"raw_{INPUTS_FILE}").read_text())}
+    if keep and (run / f"checkpoint-{steps}.pt").exists() and recorded(run / INPUTS_FILE, inputs):
         return run
     shutil.rmtree(run, ignore_errors=True)
     flip = "swap" if stage == "depth" else "mirror"
@@ -104,6 +137,7 @@ def run_stage(work: Path, name: str, paths: dict, cfg: dict, stage: str, steps: 
                      device=device, model=ModelConfig(cfg["encoder"], cfg["base_width"]),
                      **overrides)
     train(data, run, tc, init=init, quiet=True)
+    record(run / INPUTS_FILE, inputs)
     return run
 
 

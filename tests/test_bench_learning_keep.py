@@ -1,0 +1,105 @@
+"""``bench_learning.py --keep`` reuses data and runs only when everything that made them is unchanged.
+
+The benchmark script lives in ``tests/bench`` (not collected); it is loaded from its file. The
+synthesiser, the build and the trainer are replaced by recorders, so these tests check the reuse
+decisions alone.
+"""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+BENCH = Path(__file__).parent / "bench" / "bench_learning.py"
+
+
+@pytest.fixture()
+def bench():
+    spec = importlib.util.spec_from_file_location("bench_learning_under_test", BENCH)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture()
+def fake_build(monkeypatch):
+    """Replace synth.generate and builder.build; returns the list of built roots."""
+    import kitti_prep.builder
+    import kitti_prep.synth
+
+    built = []
+
+    def generate(split, root, **kwargs):
+        Path(root).mkdir(parents=True, exist_ok=True)
+
+    def build(config, root, shards, masks=None):
+        Path(shards).mkdir(parents=True, exist_ok=True)
+        (Path(shards) / "manifest.json").write_text("{}")
+        built.append(Path(root).name)
+
+    monkeypatch.setattr(kitti_prep.synth, "generate", generate)
+    monkeypatch.setattr(kitti_prep.builder, "build", build)
+    return built
+
+
+def test_record_then_recorded_round_trip(bench, tmp_path):
+    stamp = tmp_path / "x.json"
+    assert not bench.recorded(stamp, {"a": 1})  # no record yet
+    bench.record(stamp, {"a": 1, "b": [96, 320]})
+    assert bench.recorded(stamp, {"b": [96, 320], "a": 1})
+    assert not bench.recorded(stamp, {"a": 2, "b": [96, 320]})
+    stamp.write_text("{not json")
+    assert not bench.recorded(stamp, {"a": 1, "b": [96, 320]})
+
+
+def test_keep_reuses_data_only_for_the_same_configuration(bench, fake_build, tmp_path):
+    cfg = dict(bench.CONFIGS["smoke"])
+    bench.make_data(tmp_path, cfg, keep=True)
+    assert fake_build == ["raw_tree", "flow_tree", "tracking_tree"]
+    bench.make_data(tmp_path, cfg, keep=True)
+    assert fake_build == ["raw_tree", "flow_tree", "tracking_tree"]  # all reused
+    cfg["raw"] = (cfg["raw"][0] + 1, cfg["raw"][1])
+    bench.make_data(tmp_path, cfg, keep=True)
+    assert fake_build[3:] == ["raw_tree"]  # only the changed split is rebuilt
+    bench.make_data(tmp_path, cfg, keep=False)
+    assert fake_build[4:] == ["raw_tree", "flow_tree", "tracking_tree"]
+
+
+def test_keep_does_not_reuse_data_without_a_record(bench, fake_build, tmp_path):
+    cfg = dict(bench.CONFIGS["smoke"])
+    bench.make_data(tmp_path, cfg, keep=True)
+    (tmp_path / "flow_bench_inputs.json").unlink()  # e.g. data of an older script
+    bench.make_data(tmp_path, cfg, keep=True)
+    assert fake_build[3:] == ["flow_tree"]
+
+
+@pytest.mark.train
+def test_keep_retrains_a_run_whose_initial_checkpoint_changed(bench, fake_build, tmp_path,
+                                                              monkeypatch):
+    pytest.importorskip("torch")
+    import kitti_prep.train
+
+    trained = []
+
+    def train(data, run, tc, init=None, quiet=False):
+        Path(run).mkdir(parents=True, exist_ok=True)
+        (Path(run) / f"checkpoint-{tc.steps}.pt").write_bytes(b"ckpt")
+        trained.append((Path(run).name, None if init is None else Path(init).read_bytes()))
+
+    monkeypatch.setattr(kitti_prep.train, "train", train)
+    monkeypatch.setattr(kitti_prep.train, "TripletDataset", lambda *a, **k: None)
+    cfg = dict(bench.CONFIGS["smoke"])
+    paths = bench.make_data(tmp_path, cfg, keep=True)
+    init = tmp_path / "init.pt"
+    init.write_bytes(b"depth A")
+    bench.run_stage(tmp_path, "joint", paths, cfg, "joint", 4, init, True, "cpu")
+    bench.run_stage(tmp_path, "joint", paths, cfg, "joint", 4, init, True, "cpu")
+    assert trained == [("joint", b"depth A")]  # reused: same inputs
+    init.write_bytes(b"depth B")  # the depth stage was retrained
+    bench.run_stage(tmp_path, "joint", paths, cfg, "joint", 4, init, True, "cpu")
+    bench.run_stage(tmp_path, "joint", paths, cfg, "joint", 4, init, True, "cpu",
+                    lambda_gc=0.0)
+    assert trained[1:] == [("joint", b"depth B"), ("joint", b"depth B")]
+    record = json.loads((tmp_path / "joint" / bench.INPUTS_FILE).read_text())
+    assert record["overrides"] == {"lambda_gc": 0.0}
