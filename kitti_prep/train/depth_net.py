@@ -21,8 +21,8 @@ what the coarse scales found. With four independent heads (``"none"``) the coars
 scene's disparity within a few hundred steps (their images are blurred, so the photometric basin
 is wide) while the full-resolution head, whose basin is about a pixel, can stay at its initial
 constant for a thousand steps or more: measured on the synthetic drives of
-``tests/bench/bench_learning.py`` (96 drives x 4 frames, 96x320), scale 0 stayed flat (D1-all
-93 %) until step ~1350 with ``"none"`` and fell from the first hundred steps with
+``tests/bench/bench_learning.py`` (96 drives x 4 frames, 96x320, base width 16), scale 0 stayed
+flat (D1-all 93 %) until step ~1350 with ``"none"`` and fell from the first hundred steps with
 ``"residual"``. monodepth and GeoNet pass the coarse disparity forward as an extra decoder
 input (``"concat"``); on the same data that stayed on the plateau as ``"none"`` did (its
 weights on the extra channel start random, so they carry no coarse-to-fine prior).

@@ -1,6 +1,6 @@
 """Learning benchmark: does the bundled trainer learn depth and object motion? Prints JSON.
 
-Run (CPU configuration: ResNet-18 at base width 16 on whole 96x320 images; about 25 minutes
+Run (CPU configuration: ResNet-18 at base width 32 on whole 96x320 images; about 30 minutes
 on a quiet 2-core machine)::
 
     .venv/bin/python tests/bench/bench_learning.py --config cpu --work /tmp/bench_learning
@@ -47,8 +47,8 @@ CONFIGS = {
     # size: the shards' image size (the build's resize stage); steps: depth stage, joint stage;
     # data: (sequences, frames) per split. Whole images, no crop: a crop hides where a pixel
     # sits in the image, and the ground plane's disparity is mostly a function of the row.
-    "cpu": {"encoder": "resnet18", "base_width": 16, "size": (96, 320), "crop": None,
-            "batch": 2, "depth_steps": 6000, "joint_steps": 400, "raw": (96, 4),
+    "cpu": {"encoder": "resnet18", "base_width": 32, "size": (96, 320), "crop": None,
+            "batch": 2, "depth_steps": 4500, "joint_steps": 400, "raw": (96, 4),
             "flow": (16, 3), "tracking": (2, 20), "threads": 2},
     "gpu": {"encoder": "resnet50", "base_width": 64, "size": (192, 640), "crop": None,
             "batch": 2, "depth_steps": 20000, "joint_steps": 4000, "raw": (12, 60),
