@@ -59,6 +59,7 @@ CONFIGS = {
               "tracking": (1, 6), "threads": 2},
 }
 SEEDS = {"raw": 0, "flow": 1, "tracking": 2}
+SPLITS = {"raw": "raw", "flow": "flow2015", "tracking": "tracking"}
 
 
 INPUTS_FILE = "bench_inputs.json"
@@ -83,6 +84,13 @@ def file_sha256(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def data_inputs(name: str, cfg: dict) -> dict:
+    """What makes one split's data: split, seed, counts and image size."""
+    n_seq, n_frames = cfg[name]
+    return {"split": SPLITS[name], "seed": SEEDS[name], "sequences": n_seq, "frames": n_frames,
+            "size": list(cfg["size"])}
+
+
 def make_data(work: Path, cfg: dict, keep: bool) -> dict[str, Path]:
     """Synthesise and build the three splits; returns their shard folders and roots."""
     from kitti_prep.builder import build
@@ -90,20 +98,18 @@ def make_data(work: Path, cfg: dict, keep: bool) -> dict[str, Path]:
     from kitti_prep.synth import generate
 
     paths = {}
-    splits = {"raw": "raw", "flow": "flow2015", "tracking": "tracking"}
-    for name, split in splits.items():
+    for name, split in SPLITS.items():
         root, shards = work / f"{name}_tree", work / f"{name}_shards"
         paths[f"{name}_root"], paths[f"{name}_shards"] = root, shards
-        n_seq, n_frames = cfg[name]
-        inputs = {"split": split, "seed": SEEDS[name], "sequences": n_seq, "frames": n_frames,
-                  "size": list(cfg["size"])}
+        inputs = data_inputs(name, cfg)
         stamp = work / f"{name}_{INPUTS_FILE}"
         if keep and (shards / "manifest.json").exists() and recorded(stamp, inputs):
             continue
         shutil.rmtree(root, ignore_errors=True)
         shutil.rmtree(shards, ignore_errors=True)
         kwargs = {"testing": 1} if split == "flow2015" else {}
-        generate(split, root, seed=SEEDS[name], sequences=n_seq, frames=n_frames, **kwargs)
+        generate(split, root, seed=inputs["seed"], sequences=inputs["sequences"],
+                 frames=inputs["frames"], **kwargs)
         config = load_pipeline(split).with_stage_params("resize", size=list(cfg["size"]))
         build(config, root, shards, masks=root / "masks.json")
         record(stamp, inputs)
@@ -127,7 +133,7 @@ def run_stage(work: Path, name: str, paths: dict, cfg: dict, stage: str, steps: 
     inputs = {"stage": stage, "steps": steps, "encoder": cfg["encoder"],
               "base_width": cfg["base_width"], "batch": cfg["batch"], "crop": cfg["crop"],
               "overrides": overrides, "init_sha256": file_sha256(init) if init else None,
-              "data": json.loads((work / f"raw_{INPUTS_FILE}").read_text())}
+              "data": data_inputs("raw", cfg)}
     if keep and (run / f"checkpoint-{steps}.pt").exists() and recorded(run / INPUTS_FILE, inputs):
         return run
     shutil.rmtree(run, ignore_errors=True)
@@ -228,6 +234,7 @@ def main(argv=None) -> int:
                       args.device)
     seconds["train_depth"] = round(time.time() - t, 1)
     untrained = work / "untrained" / "checkpoint-0.pt"
+    shutil.rmtree(untrained.parent, ignore_errors=True)  # its predictions belong to the old net
     save_untrained(untrained, ModelConfig(cfg["encoder"], cfg["base_width"]))
     last_depth = depth / f"checkpoint-{cfg['depth_steps']}.pt"
     t = time.time()
