@@ -103,3 +103,51 @@ def test_keep_retrains_a_run_whose_initial_checkpoint_changed(bench, fake_build,
     assert trained[1:] == [("joint", b"depth B"), ("joint", b"depth B")]
     record = json.loads((tmp_path / "joint" / bench.INPUTS_FILE).read_text())
     assert record["overrides"] == {"lambda_gc": 0.0}
+
+
+@pytest.mark.train
+def test_keep_retrains_when_the_trainer_or_its_defaults_changed(bench, fake_build, tmp_path,
+                                                                monkeypatch):
+    pytest.importorskip("torch")
+    import functools
+
+    import kitti_prep.train
+
+    trained = []
+
+    def train(data, run, tc, init=None, quiet=False):
+        Path(run).mkdir(parents=True, exist_ok=True)
+        (Path(run) / f"checkpoint-{tc.steps}.pt").write_bytes(b"ckpt")
+        trained.append(tc.lr_depth)
+
+    monkeypatch.setattr(kitti_prep.train, "train", train)
+    monkeypatch.setattr(kitti_prep.train, "TripletDataset", lambda *a, **k: None)
+    cfg = dict(bench.CONFIGS["smoke"])
+    paths = bench.make_data(tmp_path, cfg, keep=True)
+    bench.run_stage(tmp_path, "depth", paths, cfg, "depth", 4, None, True, "cpu")
+    bench.run_stage(tmp_path, "depth", paths, cfg, "depth", 4, None, True, "cpu")
+    assert trained == [1e-4]
+    monkeypatch.setattr(kitti_prep.train, "TrainConfig",
+                        functools.partial(kitti_prep.train.TrainConfig, lr_depth=3e-4))
+    bench.run_stage(tmp_path, "depth", paths, cfg, "depth", 4, None, True, "cpu")
+    assert trained == [1e-4, 3e-4]  # a changed default is a changed run
+    real = bench.source_sha256
+    monkeypatch.setattr(bench, "source_sha256",
+                        lambda trainer: "edited" if trainer else real(trainer))
+    bench.run_stage(tmp_path, "depth", paths, cfg, "depth", 4, None, True, "cpu")
+    assert trained == [1e-4, 3e-4, 3e-4]  # an edited trainer is a changed run
+    assert len(fake_build) == 3  # the data outlived both
+
+
+def test_data_record_names_the_sources_that_made_it(bench, fake_build, tmp_path, monkeypatch):
+    cfg = dict(bench.CONFIGS["smoke"])
+    bench.make_data(tmp_path, cfg, keep=True)
+    monkeypatch.setattr(bench, "source_sha256", lambda trainer: "synth edited")
+    bench.make_data(tmp_path, cfg, keep=True)
+    assert fake_build[3:] == ["raw_tree", "flow_tree", "tracking_tree"]
+
+
+def test_source_hashes_split_the_trainer_from_the_rest(bench):
+    trainer, rest = bench.source_sha256(trainer=True), bench.source_sha256(trainer=False)
+    assert trainer != rest and len(trainer) == len(rest) == 64
+    assert bench.source_sha256(trainer=True) == trainer  # deterministic

@@ -51,6 +51,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="geometric-constraint weight (default 1; 0 is the paper's ablation)")
     p.add_argument("--lr-depth", type=float, default=1e-4)
     p.add_argument("--lr-objmotion", type=float, default=2e-4)
+    p.add_argument("--lr-halve-at", type=int, nargs="+", metavar="STEP", default=(),
+                   help="halve both learning rates once after each of these steps (e.g. 2700 "
+                        "3600 for --steps 4500: monodepth's schedule, at 3/5 and 4/5 of the run; "
+                        "default: constant rates)")
     p.add_argument("--max-instances", type=int, default=16, help="instance slots per sample")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--save-every", type=int, default=500, help="steps between checkpoints")
@@ -95,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
                           "split puts every triplet in 'val'; pass --subset all or val)")
     cfg = TrainConfig(stage=args.stage, steps=args.steps, batch=args.batch,
                       lr_depth=args.lr_depth, lr_objmotion=args.lr_objmotion,
+                      lr_halve_at=tuple(args.lr_halve_at),
                       lambda_disp=args.lambda_disp, lambda_gc=args.lambda_gc, seed=args.seed, workers=args.workers,
                       device=args.device, save_every=args.save_every,
                       encoder_weights=args.encoder_weights,

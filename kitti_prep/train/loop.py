@@ -76,6 +76,10 @@ class TrainConfig:
         batch: batch size (2 in the paper).
         lr_depth, lr_objmotion: Adam learning rates (1e-4 and 2e-4).
         betas: Adam betas (0.9, 0.999).
+        lr_halve_at: steps after which both learning rates are halved (each once), e.g.
+            ``(2700, 3600)`` for 4500 steps as monodepth halves at epochs 30 and 40 of 50;
+            empty: constant rates (:func:`learning_rate_factor`). Absolute steps, so a run
+            stopped at ``k`` and resumed to ``steps`` follows the same schedule.
         lambda_disp: smoothness weight (None: the paper's values, 0.5 for the depth stage
             (pre-training) and 25 for joint).
         lambda_gc: geometric-constraint weight (None: 1; 0 is the paper's ablation without L_gc).
@@ -94,6 +98,7 @@ class TrainConfig:
     lr_depth: float = 1e-4
     lr_objmotion: float = 2e-4
     betas: tuple[float, float] = (0.9, 0.999)
+    lr_halve_at: tuple[int, ...] = ()
     lambda_disp: float | None = None
     lambda_gc: float | None = None
     seed: int = 0
@@ -110,6 +115,9 @@ class TrainConfig:
         for name in ("steps", "batch", "save_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if any(int(s) != s or s < 1 for s in self.lr_halve_at):
+            raise ConfigError(f"lr_halve_at steps must be whole numbers >= 1, got "
+                              f"{list(self.lr_halve_at)}")
         if self.workers < 0:
             raise ConfigError(f"workers must be >= 0, got {self.workers}")
         if self.device not in ("cpu", "cuda"):
@@ -156,6 +164,28 @@ def build_optimizer(cfg: TrainConfig, depth_net: DepthNet,
         groups.append({"params": list(obj_net.parameters()), "lr": cfg.lr_objmotion,
                        "name": "objmotion"})
     return torch.optim.Adam(groups, betas=tuple(cfg.betas))
+
+
+def learning_rate_factor(step: int, halve_at: tuple[int, ...]) -> float:
+    """Factor of the base learning rates for the step that follows ``step`` steps done.
+
+    Args:
+        step: steps done before this one (0 for the first).
+        halve_at: steps; the factor halves once for each ``s`` with ``step >= s``.
+
+    Returns:
+        ``0.5 ** k``, 1.0 with an empty ``halve_at``.
+    """
+    return 0.5 ** sum(step >= s for s in halve_at)
+
+
+def _set_learning_rates(opt: torch.optim.Optimizer, cfg: TrainConfig, step: int) -> None:
+    """Set each group's rate to its base rate times :func:`learning_rate_factor` (a function
+    of the step alone, so a resumed run follows the same schedule)."""
+    factor = learning_rate_factor(step, tuple(cfg.lr_halve_at))
+    base = {"depth": cfg.lr_depth, "objmotion": cfg.lr_objmotion}
+    for g in opt.param_groups:
+        g["lr"] = base[g["name"]] * factor
 
 
 def _lr(opt: torch.optim.Optimizer, name: str) -> str:
@@ -409,6 +439,7 @@ def _run_steps(run: _Run, loader: DataLoader, quiet: bool,
     step = run.start
     try:
         for batch in loader:
+            _set_learning_rates(run.opt, cfg, step)
             last, instances = _step(run, batch)
             step += 1
             bar.set_postfix(loss=f"{last['total']:.4f}", refresh=False)
@@ -502,4 +533,5 @@ def _jsonable(cfg: TrainConfig) -> dict:
     """``cfg`` as a JSON-able dict (``betas`` a list), as config.json and checkpoints store it."""
     d = asdict(cfg)
     d["betas"] = list(cfg.betas)
+    d["lr_halve_at"] = [int(x) for x in cfg.lr_halve_at]
     return d

@@ -27,8 +27,10 @@ The chain, all on synthetic KITTI with exact ground truth (:mod:`kitti_prep.synt
 
 ``--keep`` reuses the data and runs already in ``--work`` when everything that made them is
 unchanged: each records its inputs (``NAME_bench_inputs.json`` beside a split's data: split,
-seed, counts and size; ``bench_inputs.json`` in a run folder: stage, steps, network, batch,
-overrides, data and the sha256 of the initial checkpoint). So a figure can be recomputed after
+seed, counts, size and a sha256 of the package's sources outside ``kitti_prep/train``;
+``bench_inputs.json`` in a run folder: stage, steps, network, batch, the whole
+``TrainConfig`` with its defaults, a sha256 of ``kitti_prep/train``'s sources, the data's
+record and the sha256 of the initial checkpoint). So a figure can be recomputed after
 a change of the evaluation alone, and a changed configuration retrains what it changes. Wall
 times of each part are reported (``seconds``).
 """
@@ -84,11 +86,28 @@ def file_sha256(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+PACKAGE = Path(__file__).resolve().parents[2] / "kitti_prep"
+
+
+def source_sha256(trainer: bool) -> str:
+    """sha256 over the package's Python sources: the trainer's (``kitti_prep/train``) when
+    ``trainer``, else everything else (synthesiser, build, readers: what makes the data)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for path in sorted(PACKAGE.rglob("*.py")):
+        rel = path.relative_to(PACKAGE)
+        if (rel.parts[0] == "train") == trainer:
+            h.update(str(rel).encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
 def data_inputs(name: str, cfg: dict) -> dict:
-    """What makes one split's data: split, seed, counts and image size."""
+    """What makes one split's data: split, seed, counts, image size and the package's sources
+    outside the trainer."""
     n_seq, n_frames = cfg[name]
     return {"split": SPLITS[name], "seed": SEEDS[name], "sequences": n_seq, "frames": n_frames,
-            "size": list(cfg["size"])}
+            "size": list(cfg["size"]), "source_sha256": source_sha256(trainer=False)}
 
 
 def make_data(work: Path, cfg: dict, keep: bool) -> dict[str, Path]:
@@ -129,19 +148,22 @@ def run_stage(work: Path, name: str, paths: dict, cfg: dict, stage: str, steps: 
     """Train one stage (checkpoints at 1/4, 1/2, end) and return its run folder."""
     from kitti_prep.train import ModelConfig, TrainConfig, TripletDataset, train
 
+    from kitti_prep.train.loop import _jsonable
+
     run = work / name
-    inputs = {"stage": stage, "steps": steps, "encoder": cfg["encoder"],
-              "base_width": cfg["base_width"], "batch": cfg["batch"], "crop": cfg["crop"],
-              "overrides": overrides, "init_sha256": file_sha256(init) if init else None,
-              "data": data_inputs("raw", cfg)}
-    if keep and (run / f"checkpoint-{steps}.pt").exists() and recorded(run / INPUTS_FILE, inputs):
-        return run
-    shutil.rmtree(run, ignore_errors=True)
     flip = "swap" if stage == "depth" else "mirror"
-    data = TripletDataset(paths["raw_shards"], flip=flip, crop=cfg["crop"], seed=0)
     tc = TrainConfig(stage=stage, steps=steps, batch=cfg["batch"], save_every=max(1, steps // 4),
                      device=device, model=ModelConfig(cfg["encoder"], cfg["base_width"]),
                      **overrides)
+    inputs = {"stage": stage, "steps": steps, "encoder": cfg["encoder"],
+              "base_width": cfg["base_width"], "batch": cfg["batch"], "crop": cfg["crop"],
+              "flip": flip, "overrides": overrides, "train_config": _jsonable(tc),
+              "trainer_sha256": source_sha256(trainer=True),
+              "init_sha256": file_sha256(init) if init else None, "data": data_inputs("raw", cfg)}
+    if keep and (run / f"checkpoint-{steps}.pt").exists() and recorded(run / INPUTS_FILE, inputs):
+        return run
+    shutil.rmtree(run, ignore_errors=True)
+    data = TripletDataset(paths["raw_shards"], flip=flip, crop=cfg["crop"], seed=0)
     train(data, run, tc, init=init, quiet=True)
     record(run / INPUTS_FILE, inputs)
     return run

@@ -7,7 +7,8 @@ import torch
 
 from kitti_prep.errors import CheckpointError, ConfigError
 from kitti_prep.train.checkpoint import load_checkpoint
-from kitti_prep.train.loop import CSV_COLUMNS, ModelConfig, TrainConfig, load_networks, train
+from kitti_prep.train.loop import (CSV_COLUMNS, ModelConfig, TrainConfig, learning_rate_factor,
+                                     load_networks, train)
 from .train_scene import SceneDataset
 
 TINY = ModelConfig("resnet18", base_width=4, obj_width=4)
@@ -132,3 +133,30 @@ def test_checkpoint_history_keeps_every_saved_step(tmp_path):
         ["checkpoint-2.pt", "checkpoint-4.pt", "checkpoint.pt"]
     assert load_checkpoint(tmp_path / "run" / "checkpoint-2.pt")["step"] == 2
     assert load_checkpoint(run.checkpoint)["step"] == 4
+
+
+@pytest.mark.parametrize("step, halve_at, factor", [
+    (0, (), 1.0), (99, (), 1.0), (59, (60, 80), 1.0), (60, (60, 80), 0.5),
+    (79, (60, 80), 0.5), (80, (60, 80), 0.25), (99, (80, 60), 0.25),
+])
+def test_learning_rate_factor(step, halve_at, factor):
+    assert learning_rate_factor(step, halve_at) == factor
+
+
+def test_train_halves_learning_rates_on_schedule_and_on_resume(tmp_path):
+    data = SceneDataset(n=2)
+    cfg = _cfg(steps=4, lr_halve_at=(2,), lr_depth=1e-4, lr_objmotion=2e-4)
+    straight = train(data, tmp_path / "a", cfg, quiet=True)
+    rows = _rows(straight.log)
+    lrs = [(float(r[rows[0].index("lr_depth")]), float(r[rows[0].index("lr_objmotion")]))
+           for r in rows[1:]]
+    assert lrs == [(1e-4, 2e-4), (1e-4, 2e-4), (5e-5, 1e-4), (5e-5, 1e-4)]
+    train(data, tmp_path / "b", _cfg(steps=2, lr_halve_at=(2,)), quiet=True)
+    resumed = train(data, tmp_path / "b", cfg, resume=True, quiet=True)
+    assert _rows(resumed.log) == rows
+
+
+@pytest.mark.parametrize("halve_at", [(0,), (2.5,), (3, -1)])
+def test_train_rejects_halving_steps_that_are_not_steps(tmp_path, halve_at):
+    with pytest.raises(ConfigError, match=r"lr_halve_at steps must be whole numbers >= 1, got"):
+        train(SceneDataset(n=1), tmp_path / "r", _cfg(lr_halve_at=halve_at), quiet=True)

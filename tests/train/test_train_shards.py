@@ -1,5 +1,8 @@
 """End to end on tiny synthetic shards: the torch Dataset, `kitti-prep train` and `predict`."""
 
+import csv
+import json
+
 import h5py
 import numpy as np
 import pytest
@@ -143,6 +146,15 @@ def test_cli_train_all_three_stages_and_resume(shards, trained, capsys):
         assert (trained / stage / "log.csv").read_text().count("\n") >= 2
     assert _train(shards, trained / "depth", "depth", 3, "--resume") == 0
     assert "to step 3" in capsys.readouterr().out
+
+
+def test_cli_train_lr_halve_at_reaches_the_run(shards, tmp_path):
+    assert _train(shards, tmp_path / "r", "depth", 2, "--lr-depth", "1e-3",
+                  "--lr-halve-at", "1") == 0
+    config = json.loads((tmp_path / "r" / "config.json").read_text())
+    assert config["train"]["lr_halve_at"] == [1]
+    with open(tmp_path / "r" / "log.csv", newline="") as fh:
+        assert [float(r["lr_depth"]) for r in csv.DictReader(fh)] == [1e-3, 5e-4]
 
 
 def test_cli_train_errors_are_one_line(shards, tmp_path, capsys):
