@@ -43,6 +43,25 @@ def fake_build(monkeypatch):
     return built
 
 
+@pytest.fixture()
+def fake_train(monkeypatch):
+    """Replace the trainer by a recorder; returns the list of (run name, init bytes, lr_depth)."""
+    pytest.importorskip("torch")
+    import kitti_prep.train
+
+    trained = []
+
+    def train(data, run, tc, init=None, quiet=False):
+        Path(run).mkdir(parents=True, exist_ok=True)
+        (Path(run) / f"checkpoint-{tc.steps}.pt").write_bytes(b"ckpt")
+        trained.append((Path(run).name, None if init is None else Path(init).read_bytes(),
+                        tc.lr_depth))
+
+    monkeypatch.setattr(kitti_prep.train, "train", train)
+    monkeypatch.setattr(kitti_prep.train, "TripletDataset", lambda *a, **k: None)
+    return trained
+
+
 def test_record_then_recorded_round_trip(bench, tmp_path):
     stamp = tmp_path / "x.json"
     assert not bench.recorded(stamp, {"a": 1})  # no record yet
@@ -75,67 +94,48 @@ def test_keep_does_not_reuse_data_without_a_record(bench, fake_build, tmp_path):
 
 
 @pytest.mark.train
-def test_keep_retrains_a_run_whose_initial_checkpoint_changed(bench, fake_build, tmp_path,
-                                                              monkeypatch):
-    pytest.importorskip("torch")
-    import kitti_prep.train
-
-    trained = []
-
-    def train(data, run, tc, init=None, quiet=False):
-        Path(run).mkdir(parents=True, exist_ok=True)
-        (Path(run) / f"checkpoint-{tc.steps}.pt").write_bytes(b"ckpt")
-        trained.append((Path(run).name, None if init is None else Path(init).read_bytes()))
-
-    monkeypatch.setattr(kitti_prep.train, "train", train)
-    monkeypatch.setattr(kitti_prep.train, "TripletDataset", lambda *a, **k: None)
+def test_keep_retrains_a_run_whose_initial_checkpoint_changed(bench, fake_build, fake_train,
+                                                              tmp_path):
     cfg = dict(bench.CONFIGS["smoke"])
     paths = bench.make_data(tmp_path, cfg, keep=True)
     init = tmp_path / "init.pt"
     init.write_bytes(b"depth A")
     bench.run_stage(tmp_path, "joint", paths, cfg, "joint", 4, init, True, "cpu")
     bench.run_stage(tmp_path, "joint", paths, cfg, "joint", 4, init, True, "cpu")
+    trained = [t[:2] for t in fake_train]
     assert trained == [("joint", b"depth A")]  # reused: same inputs
     init.write_bytes(b"depth B")  # the depth stage was retrained
     bench.run_stage(tmp_path, "joint", paths, cfg, "joint", 4, init, True, "cpu")
     bench.run_stage(tmp_path, "joint", paths, cfg, "joint", 4, init, True, "cpu",
                     lambda_gc=0.0)
+    trained = [t[:2] for t in fake_train]
     assert trained[1:] == [("joint", b"depth B"), ("joint", b"depth B")]
     record = json.loads((tmp_path / "joint" / bench.INPUTS_FILE).read_text())
     assert record["overrides"] == {"lambda_gc": 0.0}
 
 
 @pytest.mark.train
-def test_keep_retrains_when_the_trainer_or_its_defaults_changed(bench, fake_build, tmp_path,
-                                                                monkeypatch):
-    pytest.importorskip("torch")
+def test_keep_retrains_when_the_trainer_or_its_defaults_changed(bench, fake_build, fake_train,
+                                                                tmp_path, monkeypatch):
     import functools
 
     import kitti_prep.train
 
-    trained = []
-
-    def train(data, run, tc, init=None, quiet=False):
-        Path(run).mkdir(parents=True, exist_ok=True)
-        (Path(run) / f"checkpoint-{tc.steps}.pt").write_bytes(b"ckpt")
-        trained.append(tc.lr_depth)
-
-    monkeypatch.setattr(kitti_prep.train, "train", train)
-    monkeypatch.setattr(kitti_prep.train, "TripletDataset", lambda *a, **k: None)
     cfg = dict(bench.CONFIGS["smoke"])
     paths = bench.make_data(tmp_path, cfg, keep=True)
     bench.run_stage(tmp_path, "depth", paths, cfg, "depth", 4, None, True, "cpu")
     bench.run_stage(tmp_path, "depth", paths, cfg, "depth", 4, None, True, "cpu")
-    assert trained == [1e-4]
+    trained = lambda: [t[2] for t in fake_train]  # noqa: E731
+    assert trained() == [1e-4]
     monkeypatch.setattr(kitti_prep.train, "TrainConfig",
                         functools.partial(kitti_prep.train.TrainConfig, lr_depth=3e-4))
     bench.run_stage(tmp_path, "depth", paths, cfg, "depth", 4, None, True, "cpu")
-    assert trained == [1e-4, 3e-4]  # a changed default is a changed run
+    assert trained() == [1e-4, 3e-4]  # a changed default is a changed run
     real = bench.source_sha256
     monkeypatch.setattr(bench, "source_sha256",
                         lambda trainer: "edited" if trainer else real(trainer))
     bench.run_stage(tmp_path, "depth", paths, cfg, "depth", 4, None, True, "cpu")
-    assert trained == [1e-4, 3e-4, 3e-4]  # an edited trainer is a changed run
+    assert trained() == [1e-4, 3e-4, 3e-4]  # an edited trainer is a changed run
     assert len(fake_build) == 3  # the data outlived both
 
 
