@@ -67,6 +67,7 @@ def test_record_then_recorded_round_trip(bench, tmp_path):
     assert not bench.recorded(stamp, {"a": 1})  # no record yet
     bench.record(stamp, {"a": 1, "b": [96, 320]})
     assert bench.recorded(stamp, {"b": [96, 320], "a": 1})
+    assert bench.recorded(stamp, {"b": (96, 320), "a": 1})  # as JSON writes it
     assert not bench.recorded(stamp, {"a": 2, "b": [96, 320]})
     stamp.write_text("{not json")
     assert not bench.recorded(stamp, {"a": 1, "b": [96, 320]})

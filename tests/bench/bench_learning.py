@@ -14,8 +14,9 @@ The chain, all on synthetic KITTI with exact ground truth (:mod:`kitti_prep.synt
 1. data: ``synth --split raw`` (training drives) built with its noisy Mask R-CNN-like masks and
    VO ego-motion; ``synth --split flow2015`` (another seed) built as the evaluation split;
    ``synth --split tracking`` (a third seed) built for the box evaluation;
-2. ``train --stage depth`` with the default (paper) hyper-parameters, checkpoints at 1/4, 1/2
-   and the end (plus the untrained net);
+2. ``train --stage depth`` with the paper's loss weights and the configuration's schedule (the
+   CPU one: Adam 3e-4, halved at 3/5 and 4/5 of the steps; the GPU one: the paper's 1e-4,
+   halved the same way), checkpoints at 1/4, 1/2, 3/4 and the end (plus the untrained net);
 3. ``train --stage joint`` from the depth stage's last checkpoint, with ``L_gc`` and without it
    (``lambda_gc = 0``, the paper's ablation);
 4. for each checkpoint: ``predict`` on the evaluation and tracking shards, then ``evaluate
@@ -49,16 +50,21 @@ CONFIGS = {
     # size: the shards' image size (the build's resize stage); steps: depth stage, joint stage;
     # data: (sequences, frames) per split. Whole images, no crop: a crop hides where a pixel
     # sits in the image, and the ground plane's disparity is mostly a function of the row.
+    # depth_lr, depth_halve_at: the depth stage's Adam rate and the fractions of its steps after
+    # which it is halved (monodepth's 30 and 40 of 50 epochs); None: the trainer's default rate.
+    # The CPU schedule is about 1/30 of the paper's steps, so it takes 3 times the paper's rate.
     "cpu": {"encoder": "resnet18", "base_width": 32, "size": (96, 320), "crop": None,
             "batch": 2, "depth_steps": 4500, "joint_steps": 400, "raw": (96, 4),
-            "flow": (16, 3), "tracking": (2, 20), "threads": 2},
+            "flow": (16, 3), "tracking": (2, 20), "threads": 2,
+            "depth_lr": 3e-4, "depth_halve_at": (0.6, 0.8)},
     "gpu": {"encoder": "resnet50", "base_width": 64, "size": (192, 640), "crop": None,
             "batch": 2, "depth_steps": 20000, "joint_steps": 4000, "raw": (12, 60),
-            "flow": (40, 3), "tracking": (4, 40), "threads": 8},
+            "flow": (40, 3), "tracking": (4, 40), "threads": 8,
+            "depth_lr": None, "depth_halve_at": (0.6, 0.8)},
     # a smoke test of the chain itself (a few minutes): nothing is expected to be learned
     "smoke": {"encoder": "resnet18", "base_width": 8, "size": (64, 192), "crop": None,
               "batch": 2, "depth_steps": 8, "joint_steps": 4, "raw": (1, 6), "flow": (2, 3),
-              "tracking": (1, 6), "threads": 2},
+              "tracking": (1, 6), "threads": 2, "depth_lr": None, "depth_halve_at": ()},
 }
 SEEDS = {"raw": 0, "flow": 1, "tracking": 2}
 SPLITS = {"raw": "raw", "flow": "flow2015", "tracking": "tracking"}
@@ -69,8 +75,8 @@ INPUTS_FILE = "bench_inputs.json"
 
 def recorded(path: Path, inputs: dict) -> bool:
     """Whether the record ``path`` says its result was made from exactly ``inputs``."""
-    try:
-        return json.loads(path.read_text()) == inputs
+    try:  # compared as JSON, where a tuple is a list
+        return json.loads(path.read_text()) == json.loads(json.dumps(inputs))
     except (OSError, ValueError):
         return False
 
@@ -169,6 +175,15 @@ def run_stage(work: Path, name: str, paths: dict, cfg: dict, stage: str, steps: 
     return run
 
 
+def depth_schedule(cfg: dict) -> dict:
+    """The depth stage's ``TrainConfig`` overrides: its learning rate (where the configuration
+    sets one) and the halving steps."""
+    out = {"lr_halve_at": tuple(round(f * cfg["depth_steps"]) for f in cfg["depth_halve_at"])}
+    if cfg["depth_lr"] is not None:
+        out["lr_depth"] = cfg["depth_lr"]
+    return out
+
+
 def ego_only(pred: Path, out: Path) -> Path:
     """A copy of ``pred`` whose instance motions are the ego-motion (object motion = I)."""
     import h5py
@@ -253,7 +268,7 @@ def main(argv=None) -> int:
 
     t = time.time()
     depth = run_stage(work, "depth", paths, cfg, "depth", cfg["depth_steps"], None, args.keep,
-                      args.device)
+                      args.device, **depth_schedule(cfg))
     seconds["train_depth"] = round(time.time() - t, 1)
     untrained = work / "untrained" / "checkpoint-0.pt"
     shutil.rmtree(untrained.parent, ignore_errors=True)  # its predictions belong to the old net
