@@ -152,3 +152,28 @@ def test_source_hashes_split_the_trainer_from_the_rest(bench):
     trainer, rest = bench.source_sha256(trainer=True), bench.source_sha256(trainer=False)
     assert trainer != rest and len(trainer) == len(rest) == 64
     assert bench.source_sha256(trainer=True) == trainer  # deterministic
+
+
+@pytest.mark.parametrize("factor, abs_rel", [(1.0, 0.0), (0.5, 0.5), (0.75, 0.25)])  # no clip at 80 m
+def test_depth_by_range_against_the_exact_depth(bench, tmp_path, factor, abs_rel):
+    import h5py
+    import numpy as np
+
+    from kitti_prep.synth import generate
+    from kitti_prep.synth.groundtruth import SequenceGT
+
+    generate("flow2015", tmp_path, sequences=1, frames=3, size=(48, 160), sensor_noise=False)
+    gt = SequenceGT(tmp_path / "synth_gt" / "flow2015" / "000000")
+    frame = gt.frames[1]
+    depth = gt.depth(frame)
+    pred = np.where(np.isfinite(depth), depth * factor, 80.0).astype(np.float32)
+    with h5py.File(tmp_path / "preds.h5", "w") as f:
+        f["key"] = np.array([f"000000/{frame:010d}".encode()])
+        f["depth"] = pred[None]
+    parts = bench.depth_by_range(tmp_path / "preds.h5", tmp_path)
+    used = {k: v for k, v in parts.items() if v["pixels"]}
+    assert any(k.startswith("objects") for k in used) and any(k.startswith("rest") for k in used)
+    assert sum(v["share"] for v in parts.values()) == pytest.approx(1.0, abs=1e-3)
+    for v in used.values():
+        assert v["abs_rel"] == pytest.approx(abs_rel, abs=1e-4)
+    assert sum(v["abs_rel_part"] for v in parts.values()) == pytest.approx(abs_rel, abs=1e-3)

@@ -22,7 +22,9 @@ The chain, all on synthetic KITTI with exact ground truth (:mod:`kitti_prep.synt
 4. for each checkpoint: ``predict`` on the evaluation and tracking shards, then ``evaluate
    sceneflow`` (D1, D2, Fl, SF; bg / fg / all, pixel-weighted over the GT of the 16 training
    scenes), ``evaluate depth`` and ``evaluate boxes`` (bird's-view and 3D IoU of the labelled
-   boxes moved by the predicted motion, overall and on the moving objects only);
+   boxes moved by the predicted motion, overall and on the moving objects only), and abs rel
+   against the synthesiser's dense depth split by objects / the rest and by range
+   (``depth_by_range``: ``abs_rel_part`` is each part's share of the dense abs rel);
 5. the row ``ego-motion only`` takes the joint stage's depth and replaces every instance motion
    by the ego-motion (what a method without ObjMotion-net would predict).
 
@@ -216,6 +218,7 @@ def evaluate(ckpt: Path, paths: dict, tag: str, device: str, ego: bool = False) 
     dep = evaluate_depth(paths["flow_root"], pred_file=preds["flow"])
     out["depth"] = {k: round(float(dep[k]), 4) for k in ("abs_rel", "sq_rel", "rmse", "rmse_log",
                                                           "a1", "a2", "a3")}
+    out["depth_by_range"] = depth_by_range(preds["flow"], paths["flow_root"])
     rows = []
     for label_file in sorted((paths["tracking_root"] / "training" / "label_02").glob("*.txt")):
         rows += evaluate_boxes(preds["tracking"], paths["tracking_root"], label_file.stem)["objects"]
@@ -223,6 +226,41 @@ def evaluate(ckpt: Path, paths: dict, tag: str, device: str, ego: bool = False) 
     out["boxes"] = boxes
     out["tag"] = tag
     return out
+
+
+RANGES_M = (0.0, 4.0, 8.0, 15.0, 30.0, 80.0)
+
+
+def depth_by_range(pred_file: Path, root: Path) -> dict:
+    """Abs rel of the predicted depth against the synthesiser's exact dense depth, split into
+    objects (cars, buses, trucks, persons) and the rest and into GT ranges (:data:`RANGES_M`,
+    metres): where the error of ``evaluate depth`` comes from. Per part: pixels and abs rel."""
+    import h5py
+    import numpy as np
+
+    from kitti_prep.evaluate.depth import MAX_DEPTH, MIN_DEPTH
+    from kitti_prep.synth.groundtruth import SequenceGT
+
+    sums: dict = {}
+    with h5py.File(pred_file, "r") as f:
+        keys = [k.decode() if isinstance(k, bytes) else str(k) for k in f["key"][...]]
+        for i, key in enumerate(keys):
+            seq, frame = key.split("/")
+            gt = SequenceGT(root / "synth_gt" / "flow2015" / seq)
+            depth, objects = gt.depth(int(frame)), gt.object_ids(int(frame)) > 0
+            pred = np.clip(f["depth"][i], MIN_DEPTH, MAX_DEPTH)
+            valid = np.isfinite(depth) & (depth > MIN_DEPTH) & (depth < MAX_DEPTH)
+            err = np.abs(pred - depth) / np.where(valid, depth, 1.0)
+            for part, sel in (("objects", objects), ("rest", ~objects)):
+                for lo, hi in zip(RANGES_M[:-1], RANGES_M[1:]):
+                    m = valid & sel & (depth >= lo) & (depth < hi)
+                    n, e = sums.get((part, lo, hi), (0, 0.0))
+                    sums[(part, lo, hi)] = (n + int(m.sum()), e + float(err[m].sum()))
+    total = sum(n for n, _ in sums.values())
+    return {f"{part} {lo:g}-{hi:g} m": {"pixels": n, "share": round(n / total, 4),
+                                        "abs_rel": round(e / n, 4) if n else None,
+                                        "abs_rel_part": round(e / total, 4)}
+            for (part, lo, hi), (n, e) in sums.items()}
 
 
 def box_summary(rows: list[dict]) -> dict:
