@@ -49,6 +49,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "which pre-trains Depth-net, and 25 for joint)")
     p.add_argument("--lambda-gc", type=float,
                    help="geometric-constraint weight (default 1; 0 is the paper's ablation)")
+    p.add_argument("--gc-centre", choices=("mean", "median"), default="mean",
+                   help="the instance centre that L_gc compares: mean of its 3D points (default, "
+                        "the paper's Eq. 5) or their coordinate-wise median (robust to mask "
+                        "pixels on the background)")
     p.add_argument("--lr-depth", type=float, default=1e-4)
     p.add_argument("--lr-objmotion", type=float, default=2e-4)
     p.add_argument("--lr-halve-at", type=int, nargs="+", metavar="STEP", default=(),
@@ -100,7 +104,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = TrainConfig(stage=args.stage, steps=args.steps, batch=args.batch,
                       lr_depth=args.lr_depth, lr_objmotion=args.lr_objmotion,
                       lr_halve_at=tuple(args.lr_halve_at),
-                      lambda_disp=args.lambda_disp, lambda_gc=args.lambda_gc, seed=args.seed, workers=args.workers,
+                      lambda_disp=args.lambda_disp, lambda_gc=args.lambda_gc,
+                      gc_centre=args.gc_centre, seed=args.seed, workers=args.workers,
                       device=args.device, save_every=args.save_every,
                       encoder_weights=args.encoder_weights,
                       model=ModelConfig(encoder=args.encoder, base_width=args.base_width))

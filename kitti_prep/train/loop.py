@@ -27,8 +27,8 @@ from kitti_prep.train.checkpoint import load_checkpoint, rng_state, save_checkpo
 from kitti_prep.train.data import StepSampler
 from kitti_prep.train.depth_net import DepthNet
 from kitti_prep.train.distributed import Context, RankSampler
-from kitti_prep.train.objective import (LOSS_TERMS, STAGES, LossWeights, forward_losses,
-                                        stage_weights)
+from kitti_prep.train.objective import (GC_CENTRES, LOSS_TERMS, STAGES, LossWeights,
+                                        forward_losses, stage_weights)
 from kitti_prep.train.objmotion_net import ObjMotionNet
 from kitti_prep.train.resnet import ENCODERS
 
@@ -83,6 +83,8 @@ class TrainConfig:
         lambda_disp: smoothness weight (None: the paper's values, 0.5 for the depth stage
             (pre-training) and 25 for joint).
         lambda_gc: geometric-constraint weight (None: 1; 0 is the paper's ablation without L_gc).
+        gc_centre: the instance centre of ``L_gc``, ``"mean"`` (the paper's) or ``"median"``
+            (:class:`~kitti_prep.train.objective.LossWeights`).
         seed: seed of the weights and of the sample stream.
         workers: DataLoader worker processes.
         device: ``"cpu"`` or ``"cuda"``.
@@ -101,6 +103,7 @@ class TrainConfig:
     lr_halve_at: tuple[int, ...] = ()
     lambda_disp: float | None = None
     lambda_gc: float | None = None
+    gc_centre: str = "mean"
     seed: int = 0
     workers: int = 0
     device: str = "cpu"
@@ -118,6 +121,9 @@ class TrainConfig:
         if any(int(s) != s or s < 1 for s in self.lr_halve_at):
             raise ConfigError(f"lr_halve_at steps must be whole numbers >= 1, got "
                               f"{list(self.lr_halve_at)}")
+        if self.gc_centre not in GC_CENTRES:
+            raise ConfigError(f"unknown gc_centre {self.gc_centre!r}; valid: "
+                              f"{', '.join(GC_CENTRES)}")
         if self.workers < 0:
             raise ConfigError(f"workers must be >= 0, got {self.workers}")
         if self.device not in ("cpu", "cuda"):
@@ -353,6 +359,7 @@ def _set_up(out: Path, cfg: TrainConfig, resume: bool, init) -> _Run:
         set_rng_state(state["rng"])
         start = int(state["step"])
     weights = stage_weights(cfg.stage, cfg.lambda_disp, cfg.lambda_gc)
+    weights.gc_centre = cfg.gc_centre
     _set_trainable(depth_net, obj_net, cfg.stage)
     return _Run(cfg, out, depth_net, obj_net, opt, weights, device, ctx, start)
 

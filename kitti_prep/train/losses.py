@@ -15,7 +15,9 @@ tensor that is differentiable with respect to its predicted inputs.
   gradient averaged over the colour channels.
 - ``L_gc`` (Eq. 5): L1 distance between the mean of an instance's 3D points at s and the mean of
   its points at t moved by the predicted pseudo motion, ``|R mean(X_t) + t - mean(X_s)|_1``;
-  with ``R = I`` this is the paper's ``|t - (mean(X_s) - mean(X_t))|_1``.
+  with ``R = I`` this is the paper's ``|t - (mean(X_s) - mean(X_t))|_1``. The coordinate-wise
+  median of the points (:func:`instance_median_points`) is the robust option: a mask that
+  spills onto the background moves the mean by metres.
 """
 
 from __future__ import annotations
@@ -186,6 +188,23 @@ def instance_mean_points(depth: torch.Tensor, K: torch.Tensor, labels: torch.Ten
     counts = masks.sum(1)
     sums = torch.einsum("nk,nck->nc", masks, X[batch_index])
     return sums / counts.clamp(min=1.0)[:, None], counts
+
+
+def instance_median_points(depth: torch.Tensor, K: torch.Tensor, labels: torch.Tensor,
+                           batch_index: torch.Tensor, instance_id: torch.Tensor):
+    """Coordinate-wise median 3D point of each instance's pixels (for the lower median of an
+    even count, torch's convention), the robust counterpart of :func:`instance_mean_points`.
+
+    Args and returns: as :func:`instance_mean_points` ((N, 3) metres, 0 where the mask is
+    empty, and (N,) pixel counts).
+    """
+    b = depth.shape[0]
+    X = backproject(depth, K)  # (B, 3, HW)
+    masks = labels.reshape(b, -1)[batch_index] == instance_id[:, None]  # (N, HW)
+    counts = masks.sum(1).to(X.dtype)
+    pts = X[batch_index].masked_fill(~masks[:, None], float("nan"))  # (N, 3, HW)
+    med = pts.nanmedian(dim=-1).values
+    return torch.nan_to_num(med, nan=0.0), counts
 
 
 def geometric_constraint_loss(moved_t: torch.Tensor, mean_s: torch.Tensor, ok: torch.Tensor,

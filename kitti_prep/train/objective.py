@@ -45,6 +45,7 @@ from kitti_prep.train.depth_net import SCALES, DepthNet, disparity_to_depth
 from kitti_prep.train.losses import (
     geometric_constraint_loss,
     instance_mean_points,
+    instance_median_points,
     left_right_loss,
     photometric_loss,
     smoothness_loss,
@@ -61,6 +62,7 @@ STAGES = ("depth", "joint", "objmotion")
 """The training stages (``TrainConfig.stage``), not the build pipeline's processing stages."""
 LOSS_TERMS = ("total", "L_p", "L_p_static", "L_p_dynamic", "L_lrp", "L_disp", "L_gc")
 SCALE_MODES = ("pyramid", "upsample")
+GC_CENTRES = ("mean", "median")
 PRETRAIN_LAMBDA_DISP = 0.5
 SOURCES = (0, 2)  # frame indices of t-1 and t+1 inside a triplet
 
@@ -79,6 +81,9 @@ class LossWeights:
             GeoNet: each scale's disparity against images downsampled to its size, so coarse
             scales see blurred images and find large disparities) or ``"upsample"``
             (monodepth2: every scale's disparity upsampled to the input size).
+        gc_centre: the instance centre that ``L_gc`` compares: ``"mean"`` of its 3D points
+            (the paper's Eq. 5) or their coordinate-wise ``"median"`` (robust to mask pixels
+            on the background).
     """
 
     lambda_p: float = 1.0
@@ -89,6 +94,7 @@ class LossWeights:
     use_vo_ok: bool = True
     max_instances_per_batch: int = 32
     scale_mode: str = "pyramid"
+    gc_centre: str = "mean"
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -352,8 +358,12 @@ def photometric_term(left: torch.Tensor, dp: DepthPass, K: torch.Tensor, T_ego: 
     return out
 
 
+_CENTRE_FUNCTIONS = {"mean": instance_mean_points, "median": instance_median_points}
+
+
 def geometric_term(dp: DepthPass, K: torch.Tensor, labels: torch.Tensor, pseudo: torch.Tensor,
-                   batch_index: torch.Tensor, instance_id: torch.Tensor) -> torch.Tensor:
+                   batch_index: torch.Tensor, instance_id: torch.Tensor,
+                   centre: str = "mean") -> torch.Tensor:
     """``L_gc`` over both directions (averaged), with Depth-net's depths detached.
 
     Args:
@@ -361,16 +371,22 @@ def geometric_term(dp: DepthPass, K: torch.Tensor, labels: torch.Tensor, pseudo:
         K: (B, 3, 3). labels: (B, 3, H, W) label maps.
         pseudo: (N, 2, 4, 4) pseudo motions t -> t-1, t -> t+1.
         batch_index, instance_id: (N,) instances.
+        centre: ``"mean"`` or ``"median"`` of each instance's points (:data:`GC_CENTRES`).
 
     Returns:
         Scalar.
+
+    Raises:
+        ConfigError: an unknown ``centre``.
     """
-    mean_t, n_t = instance_mean_points(dp.of_frame(1).detach(), K, labels[:, 1], batch_index,
-                                       instance_id)
+    if centre not in GC_CENTRES:
+        raise ConfigError(f"unknown gc_centre {centre!r}; valid: {', '.join(GC_CENTRES)}")
+    centres = _CENTRE_FUNCTIONS[centre]
+    mean_t, n_t = centres(dp.of_frame(1).detach(), K, labels[:, 1], batch_index, instance_id)
     gc = pseudo.new_zeros(())
     for k, src in enumerate(SOURCES):
-        mean_s, n_s = instance_mean_points(dp.of_frame(src).detach(), K, labels[:, src],
-                                           batch_index, instance_id)
+        mean_s, n_s = centres(dp.of_frame(src).detach(), K, labels[:, src], batch_index,
+                              instance_id)
         moved = (pseudo[:, k, :3, :3] @ mean_t[..., None])[..., 0] + pseudo[:, k, :3, 3]
         gc = gc + geometric_constraint_loss(moved, mean_s, (n_t > 0) & (n_s > 0), batch_index,
                                             labels.shape[0]) / 2
@@ -444,7 +460,7 @@ def forward_losses(batch: dict, depth_net: DepthNet, obj_net: ObjMotionNet | Non
         ego_ok = batch["vo_ok"].to(device).bool() if weights.use_vo_ok else None
         terms.update(photometric_term(left, dp, K, T_ego, table, lab_t, dynamic, ego_ok,
                                       weights.alpha))
-        terms["L_gc"] = (geometric_term(dp, K, labels, pseudo, bi, ii) if len(bi)
+        terms["L_gc"] = (geometric_term(dp, K, labels, pseudo, bi, ii, weights.gc_centre) if len(bi)
                          else left.new_zeros(()))
 
     total = left.new_zeros(())

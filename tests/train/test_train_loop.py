@@ -85,6 +85,8 @@ def test_train_rejects_bad_settings(tmp_path):
         train(SceneDataset(n=0), tmp_path / "r", _cfg(), quiet=True)
     with pytest.raises(ConfigError, match="device must be"):
         train(SceneDataset(n=1), tmp_path / "r", _cfg(device="tpu"), quiet=True)
+    with pytest.raises(ConfigError, match="unknown gc_centre 'mode'; valid: mean, median"):
+        train(SceneDataset(n=1), tmp_path / "r", _cfg(gc_centre="mode"), quiet=True)
 
 
 def test_load_checkpoint_errors(tmp_path):

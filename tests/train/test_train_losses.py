@@ -9,6 +9,7 @@ from kitti_prep.geometry import invert, make_transform, matrix_from_euler
 from kitti_prep.train.losses import (
     geometric_constraint_loss,
     instance_mean_points,
+    instance_median_points,
     left_right_loss,
     photometric_error,
     photometric_loss,
@@ -185,6 +186,35 @@ def test_geometric_constraint_zero_for_true_translation():
     off = true_t + torch.tensor([[0.1, -0.2, 0.3]])
     assert float(geometric_constraint_loss(mean_t + off, mean_s, ok)) == pytest.approx(0.6, abs=1e-5)
     assert float(geometric_constraint_loss(mean_t + off, mean_s, ok & False)) == 0.0
+
+
+def test_median_centre_ignores_mask_pixels_on_the_background():
+    # an object at 8 m whose mask spills 10 pixels onto a wall at 40 m: the mean moves by
+    # metres, the coordinate-wise median stays on the object
+    K = torch.tensor([[50.0, 0, 20], [0, 50.0, 10], [0, 0, 1]])[None]
+    depth = torch.full((1, 1, 24, 40), 40.0)
+    depth[0, 0, 5:12, 8:20] = 8.0
+    labels = torch.zeros(1, 24, 40, dtype=torch.long)
+    labels[0, 5:12, 8:20] = 1
+    labels[0, 12, 8:18] = 1  # the spill
+    bi, ii = torch.tensor([0]), torch.tensor([1])
+    mean, n = instance_mean_points(depth, K, labels, bi, ii)
+    median, n_med = instance_median_points(depth, K, labels, bi, ii)
+    assert float(n[0]) == float(n_med[0]) == 7 * 12 + 10
+    assert float(mean[0, 2]) == pytest.approx((84 * 8 + 10 * 40) / 94, abs=1e-4)
+    assert float(median[0, 2]) == pytest.approx(8.0)
+    # x: the median of the object's columns 8..19 (lower median, column 13) at 8 m
+    assert float(median[0, 0]) == pytest.approx((13 - 20) * 8.0 / 50, abs=1e-5)
+    empty, n_empty = instance_median_points(depth, K, labels, bi, torch.tensor([2]))
+    assert float(n_empty[0]) == 0 and torch.equal(empty, torch.zeros(1, 3))
+
+
+def test_geometric_term_rejects_an_unknown_centre():
+    from kitti_prep.errors import ConfigError
+    from kitti_prep.train.objective import geometric_term
+
+    with pytest.raises(ConfigError, match="unknown gc_centre 'mode'; valid: mean, median"):
+        geometric_term(None, None, None, None, None, None, centre="mode")
 
 
 def test_geometric_constraint_rotates_the_mean_point():

@@ -157,6 +157,15 @@ def test_cli_train_lr_halve_at_reaches_the_run(shards, tmp_path):
         assert [float(r["lr_depth"]) for r in csv.DictReader(fh)] == [1e-3, 5e-4]
 
 
+def test_cli_train_gc_centre_reaches_the_run(shards, trained, tmp_path):
+    assert _train(shards, tmp_path / "r", "joint", 1, "--gc-centre", "median", "--init",
+                  str(trained / "depth" / "checkpoint.pt")) == 0
+    config = json.loads((tmp_path / "r" / "config.json").read_text())
+    assert config["train"]["gc_centre"] == "median"
+    with open(tmp_path / "r" / "log.csv", newline="") as fh:
+        assert float(next(csv.DictReader(fh))["L_gc"]) >= 0.0
+
+
 def test_cli_train_errors_are_one_line(shards, tmp_path, capsys):
     code = main(["train", "--shards", str(shards), "--stage", "depth", "--steps", "1",
                  "--out", str(tmp_path / "r"), "-q"])
