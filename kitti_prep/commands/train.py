@@ -49,10 +49,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "which pre-trains Depth-net, and 25 for joint)")
     p.add_argument("--lambda-gc", type=float,
                    help="geometric-constraint weight (default 1; 0 is the paper's ablation)")
-    p.add_argument("--gc-centre", choices=("mean", "median"), default="mean",
-                   help="the instance centre that L_gc compares: mean of its 3D points (default, "
-                        "the paper's Eq. 5) or their coordinate-wise median (robust to mask "
-                        "pixels on the background)")
+    p.add_argument("--gc-centre", choices=("median", "mean"), default="median",
+                   help="the instance centre that L_gc compares: the coordinate-wise median of "
+                        "its 3D points (default: robust to mask pixels on the background) or "
+                        "their mean (the paper's Eq. 5)")
     p.add_argument("--lr-depth", type=float, default=1e-4)
     p.add_argument("--lr-objmotion", type=float, default=2e-4)
     p.add_argument("--lr-halve-at", type=int, nargs="+", metavar="STEP", default=(),

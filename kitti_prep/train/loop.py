@@ -83,8 +83,8 @@ class TrainConfig:
         lambda_disp: smoothness weight (None: the paper's values, 0.5 for the depth stage
             (pre-training) and 25 for joint).
         lambda_gc: geometric-constraint weight (None: 1; 0 is the paper's ablation without L_gc).
-        gc_centre: the instance centre of ``L_gc``, ``"mean"`` (the paper's) or ``"median"``
-            (:class:`~kitti_prep.train.objective.LossWeights`).
+        gc_centre: the instance centre of ``L_gc``, ``"median"`` (default) or ``"mean"`` (the
+            paper's Eq. 5; :class:`~kitti_prep.train.objective.LossWeights` says why).
         seed: seed of the weights and of the sample stream.
         workers: DataLoader worker processes.
         device: ``"cpu"`` or ``"cuda"``.
@@ -103,7 +103,7 @@ class TrainConfig:
     lr_halve_at: tuple[int, ...] = ()
     lambda_disp: float | None = None
     lambda_gc: float | None = None
-    gc_centre: str = "mean"
+    gc_centre: str = "median"
     seed: int = 0
     workers: int = 0
     device: str = "cpu"

@@ -15,9 +15,9 @@ tensor that is differentiable with respect to its predicted inputs.
   gradient averaged over the colour channels.
 - ``L_gc`` (Eq. 5): L1 distance between the mean of an instance's 3D points at s and the mean of
   its points at t moved by the predicted pseudo motion, ``|R mean(X_t) + t - mean(X_s)|_1``;
-  with ``R = I`` this is the paper's ``|t - (mean(X_s) - mean(X_t))|_1``. The coordinate-wise
-  median of the points (:func:`instance_median_points`) is the robust option: a mask that
-  spills onto the background moves the mean by metres.
+  with ``R = I`` this is the paper's ``|t - (mean(X_s) - mean(X_t))|_1``. The trainer's default
+  centre is the coordinate-wise median of the points (:func:`instance_median_points`): a mask
+  that spills onto the background moves the mean by metres.
 """
 
 from __future__ import annotations

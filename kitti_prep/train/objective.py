@@ -81,9 +81,13 @@ class LossWeights:
             GeoNet: each scale's disparity against images downsampled to its size, so coarse
             scales see blurred images and find large disparities) or ``"upsample"``
             (monodepth2: every scale's disparity upsampled to the input size).
-        gc_centre: the instance centre that ``L_gc`` compares: ``"mean"`` of its 3D points
-            (the paper's Eq. 5) or their coordinate-wise ``"median"`` (robust to mask pixels
-            on the background).
+        gc_centre: the instance centre that ``L_gc`` compares: the coordinate-wise
+            ``"median"`` of its 3D points (default) or their ``"mean"`` (the paper's Eq. 5). A
+            noisy mask spills onto the background, where a predicted depth can be hundreds of
+            metres: on the learning benchmark's training triplets the translation that the mean
+            teaches was off by 1.23 m (median over instances; 85.6 m on average) against 0.96 m
+            (2.45 m) for the median, and with exact depth 0.46 against 0.16 m
+            (``tests/bench/bench_gc_target.py``).
     """
 
     lambda_p: float = 1.0
@@ -94,7 +98,7 @@ class LossWeights:
     use_vo_ok: bool = True
     max_instances_per_batch: int = 32
     scale_mode: str = "pyramid"
-    gc_centre: str = "mean"
+    gc_centre: str = "median"
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -363,7 +367,7 @@ _CENTRE_FUNCTIONS = {"mean": instance_mean_points, "median": instance_median_poi
 
 def geometric_term(dp: DepthPass, K: torch.Tensor, labels: torch.Tensor, pseudo: torch.Tensor,
                    batch_index: torch.Tensor, instance_id: torch.Tensor,
-                   centre: str = "mean") -> torch.Tensor:
+                   centre: str = "median") -> torch.Tensor:
     """``L_gc`` over both directions (averaged), with Depth-net's depths detached.
 
     Args:

@@ -158,10 +158,10 @@ def test_cli_train_lr_halve_at_reaches_the_run(shards, tmp_path):
 
 
 def test_cli_train_gc_centre_reaches_the_run(shards, trained, tmp_path):
-    assert _train(shards, tmp_path / "r", "joint", 1, "--gc-centre", "median", "--init",
+    assert _train(shards, tmp_path / "r", "joint", 1, "--gc-centre", "mean", "--init",
                   str(trained / "depth" / "checkpoint.pt")) == 0
     config = json.loads((tmp_path / "r" / "config.json").read_text())
-    assert config["train"]["gc_centre"] == "median"
+    assert config["train"]["gc_centre"] == "mean"
     with open(tmp_path / "r" / "log.csv", newline="") as fh:
         assert float(next(csv.DictReader(fh))["L_gc"]) >= 0.0
 
