@@ -230,15 +230,16 @@ def test_geometric_constraint_rotates_the_mean_point():
     assert float(geometric_constraint_loss(mean_t + t, mean_s, ok)) > 1.9
 
 
-def test_geometric_constraint_zero_for_scene_truth(scene):
+@pytest.mark.parametrize("centres", [instance_mean_points, instance_median_points])
+def test_geometric_constraint_zero_for_scene_truth(scene, centres):
     batch, views, _, _ = scene
     # a pure translation of a fronto-parallel patch: compare its full-patch mean points
     K = batch["K"]
     labels = batch["instances"].long()
     bi, ii = torch.tensor([0]), torch.tensor([1])
     d = [torch.from_numpy(views["depth_left"][f]).float()[None, None] for f in range(3)]
-    mean_t, _ = instance_mean_points(d[1], K, labels[:, 1], bi, ii)
-    mean_s, _ = instance_mean_points(d[2], K, labels[:, 2], bi, ii)
+    mean_t, _ = centres(d[1], K, labels[:, 1], bi, ii)
+    mean_s, _ = centres(d[2], K, labels[:, 2], bi, ii)
     P = torch.from_numpy(views["pseudo"][1]).float()
     moved = (P[:3, :3] @ mean_t[0] + P[:3, 3])[None]
     # pixel sampling makes the mean points approximate: well under the 0.9 m motion
