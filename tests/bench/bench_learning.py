@@ -28,6 +28,9 @@ The chain, all on synthetic KITTI with exact ground truth (:mod:`kitti_prep.synt
 5. the row ``ego-motion only`` takes the joint stage's depth and replaces every instance motion
    by the ego-motion (what a method without ObjMotion-net would predict).
 
+A schedule experiment: ``--depth-lr 1e-3 --depth-halve-at 0.6 0.8 --depth-only`` (in its own
+``--work``, or ``--keep`` retrains the main run's depth stage with it).
+
 ``--keep`` reuses the data and runs already in ``--work`` when everything that made them is
 unchanged: each records its inputs (``NAME_bench_inputs.json`` beside a split's data: split,
 seed, counts, size and a sha256 of the package's sources outside ``kitti_prep/train``;
@@ -151,15 +154,12 @@ def save_untrained(path: Path, model) -> None:
     save(path, model, seed=0)
 
 
-def run_stage(work: Path, name: str, paths: dict, cfg: dict, stage: str, steps: int,
-              init: Path | None, keep: bool, device: str, **overrides) -> Path:
-    """Train one stage (checkpoints at 1/4, 1/2, end) and return its run folder."""
-    from kitti_prep.train import ModelConfig, TrainConfig, TripletDataset, train
-
+def run_inputs(cfg: dict, stage: str, steps: int, init: Path | None, device: str, flip: str,
+               overrides: dict):
+    """A stage's ``TrainConfig`` and the record of everything that makes its run."""
+    from kitti_prep.train import ModelConfig, TrainConfig
     from kitti_prep.train.loop import _jsonable
 
-    run = work / name
-    flip = "swap" if stage == "depth" else "mirror"
     tc = TrainConfig(stage=stage, steps=steps, batch=cfg["batch"], save_every=max(1, steps // 4),
                      device=device, model=ModelConfig(cfg["encoder"], cfg["base_width"]),
                      **overrides)
@@ -168,6 +168,17 @@ def run_stage(work: Path, name: str, paths: dict, cfg: dict, stage: str, steps: 
               "flip": flip, "overrides": overrides, "train_config": _jsonable(tc),
               "trainer_sha256": source_sha256(trainer=True),
               "init_sha256": file_sha256(init) if init else None, "data": data_inputs("raw", cfg)}
+    return tc, inputs
+
+
+def run_stage(work: Path, name: str, paths: dict, cfg: dict, stage: str, steps: int,
+              init: Path | None, keep: bool, device: str, **overrides) -> Path:
+    """Train one stage (checkpoints at 1/4, 1/2, end) and return its run folder."""
+    from kitti_prep.train import TripletDataset, train
+
+    run = work / name
+    flip = "swap" if stage == "depth" else "mirror"
+    tc, inputs = run_inputs(cfg, stage, steps, init, device, flip, overrides)
     if keep and (run / f"checkpoint-{steps}.pt").exists() and recorded(run / INPUTS_FILE, inputs):
         return run
     shutil.rmtree(run, ignore_errors=True)
@@ -263,6 +274,18 @@ def depth_by_range(pred_file: Path, root: Path) -> dict:
             for (part, lo, hi), (n, e) in sums.items()}
 
 
+def checkpoint_steps(run: Path) -> list[int]:
+    """Steps of a run folder's ``checkpoint-STEP.pt`` history, ascending."""
+    return sorted(int(p.stem.split("-")[1]) for p in run.glob("checkpoint-*.pt"))
+
+
+def depth_rows(untrained: Path, depth: Path, paths: dict, device: str) -> list[dict]:
+    """Rows of the untrained net and of each depth-stage checkpoint."""
+    return [evaluate(untrained, paths, "untrained", device)] + [
+        evaluate(depth / f"checkpoint-{s}.pt", paths, f"depth@{s}", device)
+        for s in checkpoint_steps(depth)]
+
+
 def box_summary(rows: list[dict]) -> dict:
     """Mean IoUs over all matched objects and over the moving ones."""
     import numpy as np
@@ -289,8 +312,19 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", action="store_true", help="reuse data and finished runs in --work")
     ap.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     ap.add_argument("--threads", type=int, help="torch CPU threads (default: the config's)")
+    ap.add_argument("--depth-lr", type=float,
+                    help="the depth stage's Adam rate instead of the configuration's")
+    ap.add_argument("--depth-halve-at", type=float, nargs="*", metavar="FRACTION",
+                    help="fractions of the depth steps after which its rate halves instead of "
+                         "the configuration's (none: constant)")
+    ap.add_argument("--depth-only", action="store_true",
+                    help="stop after the depth stage's rows (for a schedule experiment)")
     args = ap.parse_args(argv)
-    cfg = CONFIGS[args.config]
+    cfg = dict(CONFIGS[args.config])
+    if args.depth_lr is not None:
+        cfg["depth_lr"] = args.depth_lr
+    if args.depth_halve_at is not None:
+        cfg["depth_halve_at"] = tuple(args.depth_halve_at)
     os.environ.setdefault("OMP_NUM_THREADS", str(args.threads or cfg["threads"]))
     import torch
 
@@ -312,6 +346,11 @@ def main(argv=None) -> int:
     shutil.rmtree(untrained.parent, ignore_errors=True)  # its predictions belong to the old net
     save_untrained(untrained, ModelConfig(cfg["encoder"], cfg["base_width"]))
     last_depth = depth / f"checkpoint-{cfg['depth_steps']}.pt"
+    if args.depth_only:
+        print(json.dumps({"config": args.config, "settings": cfg, "device": args.device,
+                          "seconds": seconds, "rows": depth_rows(untrained, depth, paths,
+                                                                 args.device)}, indent=1))
+        return 0
     t = time.time()
     joint = run_stage(work, "joint", paths, cfg, "joint", cfg["joint_steps"], last_depth,
                       args.keep, args.device)
@@ -322,12 +361,9 @@ def main(argv=None) -> int:
     seconds["train_joint_no_gc"] = round(time.time() - t, 1)
 
     t = time.time()
-    rows = [evaluate(untrained, paths, "untrained", args.device)]
-    steps = sorted(int(p.stem.split("-")[1]) for p in depth.glob("checkpoint-*.pt"))
-    for s in steps:
-        rows.append(evaluate(depth / f"checkpoint-{s}.pt", paths, f"depth@{s}", args.device))
+    rows = depth_rows(untrained, depth, paths, args.device)
     last_joint = joint / f"checkpoint-{cfg['joint_steps']}.pt"
-    for s in sorted(int(p.stem.split("-")[1]) for p in joint.glob("checkpoint-*.pt")):
+    for s in checkpoint_steps(joint):
         rows.append(evaluate(joint / f"checkpoint-{s}.pt", paths, f"joint@{s}", args.device))
     rows.append(evaluate(no_gc / f"checkpoint-{cfg['joint_steps']}.pt", paths,
                          f"joint_no_gc@{cfg['joint_steps']}", args.device))
