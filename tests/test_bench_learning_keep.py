@@ -177,3 +177,19 @@ def test_depth_by_range_against_the_exact_depth(bench, tmp_path, factor, abs_rel
     for v in used.values():
         assert v["abs_rel"] == pytest.approx(abs_rel, abs=1e-4)
     assert sum(v["abs_rel_part"] for v in parts.values()) == pytest.approx(abs_rel, abs=1e-3)
+
+
+def test_data_hash_follows_what_makes_the_data(bench, tmp_path, monkeypatch):
+    for rel in ("train/loop.py", "commands/train.py", "synth/render.py", "builder.py"):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text("x = 1\n")
+    monkeypatch.setattr(bench, "PACKAGE", tmp_path)
+    data, trainer = bench.source_sha256(trainer=False), bench.source_sha256(trainer=True)
+    (tmp_path / "commands/train.py").write_text("x = 2\n")  # the command line
+    assert bench.source_sha256(trainer=False) == data
+    assert bench.source_sha256(trainer=True) == trainer
+    (tmp_path / "train/loop.py").write_text("x = 2\n")  # the trainer
+    assert bench.source_sha256(trainer=False) == data
+    assert bench.source_sha256(trainer=True) != trainer
+    (tmp_path / "synth/render.py").write_text("x = 2\n")  # the synthesiser
+    assert bench.source_sha256(trainer=False) != data

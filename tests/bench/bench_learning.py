@@ -33,7 +33,7 @@ A schedule experiment: ``--depth-lr 1e-3 --depth-halve-at 0.6 0.8 --depth-only``
 
 ``--keep`` reuses the data and runs already in ``--work`` when everything that made them is
 unchanged: each records its inputs (``NAME_bench_inputs.json`` beside a split's data: split,
-seed, counts, size and a sha256 of the package's sources outside ``kitti_prep/train``;
+seed, counts, size and a sha256 of the package's sources that make data (:data:`NOT_DATA`);
 ``bench_inputs.json`` in a run folder: stage, steps, network, batch, the whole
 ``TrainConfig`` with its defaults, a sha256 of ``kitti_prep/train``'s sources, the data's
 record and the sha256 of the initial checkpoint). So a figure can be recomputed after
@@ -100,15 +100,21 @@ def file_sha256(path: Path) -> str:
 PACKAGE = Path(__file__).resolve().parents[2] / "kitti_prep"
 
 
+NOT_DATA = ("train", "commands", "evaluate", "plots", "cli.py", "__main__.py")
+"""Parts of the package that do not make the benchmark's data (the command line, which the
+benchmark does not call, and what only reads the data)."""
+
+
 def source_sha256(trainer: bool) -> str:
     """sha256 over the package's Python sources: the trainer's (``kitti_prep/train``) when
-    ``trainer``, else everything else (synthesiser, build, readers: what makes the data)."""
+    ``trainer``, else what makes the data (synthesiser, build, readers: all but
+    :data:`NOT_DATA`)."""
     import hashlib
 
     h = hashlib.sha256()
     for path in sorted(PACKAGE.rglob("*.py")):
         rel = path.relative_to(PACKAGE)
-        if (rel.parts[0] == "train") == trainer:
+        if (rel.parts[0] == "train" if trainer else rel.parts[0] not in NOT_DATA):
             h.update(str(rel).encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()
 
