@@ -33,7 +33,7 @@ A schedule experiment: ``--depth-lr 1e-3 --depth-halve-at 0.6 0.8 --depth-only``
 
 ``--keep`` reuses the data and runs already in ``--work`` when everything that made them is
 unchanged: each records its inputs (``NAME_bench_inputs.json`` beside a split's data: split,
-seed, counts, size and a sha256 of the package's sources that make data (:data:`NOT_DATA`);
+seed, counts, size and a sha256 of the package's sources but :data:`NOT_DATA`;
 ``bench_inputs.json`` in a run folder: stage, steps, network, batch, the whole
 ``TrainConfig`` with its defaults, a sha256 of ``kitti_prep/train``'s sources, the data's
 record and the sha256 of the initial checkpoint). So a figure can be recomputed after
