@@ -358,8 +358,7 @@ def _set_up(out: Path, cfg: TrainConfig, resume: bool, init) -> _Run:
         opt.load_state_dict(state["optimizer"])
         set_rng_state(state["rng"])
         start = int(state["step"])
-    weights = stage_weights(cfg.stage, cfg.lambda_disp, cfg.lambda_gc)
-    weights.gc_centre = cfg.gc_centre
+    weights = stage_weights(cfg.stage, cfg.lambda_disp, cfg.lambda_gc, cfg.gc_centre)
     _set_trainable(depth_net, obj_net, cfg.stage)
     return _Run(cfg, out, depth_net, obj_net, opt, weights, device, ctx, start)
 

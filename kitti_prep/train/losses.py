@@ -182,12 +182,18 @@ def instance_mean_points(depth: torch.Tensor, K: torch.Tensor, labels: torch.Ten
         ``(means, counts)``: (N, 3) mean point in metres (0 where the mask is empty) and (N,)
         pixel counts.
     """
+    X, masks = _instance_points(depth, K, labels, batch_index, instance_id)
+    masks = masks.to(X.dtype)
+    counts = masks.sum(1)
+    sums = torch.einsum("nk,nck->nc", masks, X)
+    return sums / counts.clamp(min=1.0)[:, None], counts
+
+
+def _instance_points(depth, K, labels, batch_index, instance_id):
+    """Each instance's image points (N, 3, HW) and its pixel mask (N, HW) bool."""
     b = depth.shape[0]
     X = backproject(depth, K)  # (B, 3, HW)
-    masks = (labels.reshape(b, -1)[batch_index] == instance_id[:, None]).to(X.dtype)  # (N, HW)
-    counts = masks.sum(1)
-    sums = torch.einsum("nk,nck->nc", masks, X[batch_index])
-    return sums / counts.clamp(min=1.0)[:, None], counts
+    return X[batch_index], labels.reshape(b, -1)[batch_index] == instance_id[:, None]
 
 
 def instance_median_points(depth: torch.Tensor, K: torch.Tensor, labels: torch.Tensor,
@@ -198,11 +204,9 @@ def instance_median_points(depth: torch.Tensor, K: torch.Tensor, labels: torch.T
     Args and returns: as :func:`instance_mean_points` ((N, 3) metres, 0 where the mask is
     empty, and (N,) pixel counts).
     """
-    b = depth.shape[0]
-    X = backproject(depth, K)  # (B, 3, HW)
-    masks = labels.reshape(b, -1)[batch_index] == instance_id[:, None]  # (N, HW)
+    X, masks = _instance_points(depth, K, labels, batch_index, instance_id)
     counts = masks.sum(1).to(X.dtype)
-    pts = X[batch_index].masked_fill(~masks[:, None], float("nan"))  # (N, 3, HW)
+    pts = X.masked_fill(~masks[:, None], float("nan"))  # (N, 3, HW)
     med = pts.nanmedian(dim=-1).values
     return torch.nan_to_num(med, nan=0.0), counts
 

@@ -62,7 +62,8 @@ STAGES = ("depth", "joint", "objmotion")
 """The training stages (``TrainConfig.stage``), not the build pipeline's processing stages."""
 LOSS_TERMS = ("total", "L_p", "L_p_static", "L_p_dynamic", "L_lrp", "L_disp", "L_gc")
 SCALE_MODES = ("pyramid", "upsample")
-GC_CENTRES = ("mean", "median")
+_CENTRE_FUNCTIONS = {"mean": instance_mean_points, "median": instance_median_points}
+GC_CENTRES = tuple(_CENTRE_FUNCTIONS)
 PRETRAIN_LAMBDA_DISP = 0.5
 SOURCES = (0, 2)  # frame indices of t-1 and t+1 inside a triplet
 
@@ -105,7 +106,7 @@ class LossWeights:
 
 
 def stage_weights(stage: str, lambda_disp: float | None = None,
-                  lambda_gc: float | None = None) -> LossWeights:
+                  lambda_gc: float | None = None, gc_centre: str = "median") -> LossWeights:
     """The paper's weights for a stage.
 
     ``lambda_disp`` defaults to the paper's pre-training value 0.5 for the ``depth`` stage (it
@@ -120,16 +121,19 @@ def stage_weights(stage: str, lambda_disp: float | None = None,
         stage: ``"depth"``, ``"joint"`` or ``"objmotion"``.
         lambda_disp: smoothness weight (None: 0.5 for ``depth``, 25 for ``joint``).
         lambda_gc: geometric-constraint weight (None: 1; 0 gives the paper's ablation).
+        gc_centre: ``L_gc``'s instance centre (:data:`GC_CENTRES`).
 
     Raises:
-        ConfigError: unknown stage or a negative weight.
+        ConfigError: unknown stage or centre, or a negative weight.
     """
     if stage not in STAGES:
         raise ConfigError(f"unknown stage {stage!r}; valid: {', '.join(STAGES)}")
     for name, value in (("lambda_disp", lambda_disp), ("lambda_gc", lambda_gc)):
         if value is not None and value < 0:
             raise ConfigError(f"{name} must be >= 0, got {value}")
-    w = LossWeights()
+    if gc_centre not in GC_CENTRES:
+        raise ConfigError(f"unknown gc_centre {gc_centre!r}; valid: {', '.join(GC_CENTRES)}")
+    w = LossWeights(gc_centre=gc_centre)
     if stage == "objmotion":
         w.lambda_lrp = w.lambda_disp = 0.0
     if stage == "depth":
@@ -360,9 +364,6 @@ def photometric_term(left: torch.Tensor, dp: DepthPass, K: torch.Tensor, T_ego: 
         one = photometric_loss(frames[:, 1], synth, valid, dyn, alpha)
         out = {k: out[k] + one[k] / len(SCALES) for k in out}
     return out
-
-
-_CENTRE_FUNCTIONS = {"mean": instance_mean_points, "median": instance_median_points}
 
 
 def geometric_term(dp: DepthPass, K: torch.Tensor, labels: torch.Tensor, pseudo: torch.Tensor,

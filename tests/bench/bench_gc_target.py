@@ -37,13 +37,6 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 
-def backproject(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """(H, W) depth in metres -> (H, W, 3) camera points."""
-    h, w = depth.shape
-    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-    return np.stack([(u - K[0, 2]) / K[0, 0] * depth, (v - K[1, 2]) / K[1, 1] * depth, depth], -1)
-
-
 def centre(points: np.ndarray, kind: str) -> np.ndarray:
     """(N, 3) points -> (3,) mean or coordinate-wise median."""
     return points.mean(0) if kind == "mean" else np.median(points, 0)
@@ -55,6 +48,7 @@ def target_errors(dataset, depth_net, gt_root: Path, samples: int) -> dict[str, 
     import torch
     from torch.utils.data import default_collate
 
+    from kitti_prep.geometry import backproject
     from kitti_prep.synth.groundtruth import SequenceGT
     from kitti_prep.train.objective import run_depth_net, to_float_images
 
@@ -97,8 +91,8 @@ def target_errors(dataset, depth_net, gt_root: Path, samples: int) -> dict[str, 
                     float(np.linalg.norm(gt.T_obj(obj, t, t - 1 + src)[:3, 3])))
                 for dname, mname in (("net", "noisy"), ("exact", "noisy"), ("exact", "clean")):
                     m_t, m_s = masks[mname]
-                    X_t = backproject(depth[dname][1], K)[m_t]
-                    X_s = backproject(depth[dname][src], K)[m_s]
+                    X_t = backproject(K, depth[dname][1])[m_t]
+                    X_s = backproject(K, depth[dname][src])[m_s]
                     X_t = X_t[np.isfinite(X_t).all(1)]
                     X_s = X_s[np.isfinite(X_s).all(1)]
                     for kind in ("mean", "median"):

@@ -121,7 +121,7 @@ def source_sha256(trainer: bool) -> str:
 
 def data_inputs(name: str, cfg: dict) -> dict:
     """What makes one split's data: split, seed, counts, image size and the package's sources
-    outside the trainer."""
+    that make data (:func:`source_sha256`)."""
     n_seq, n_frames = cfg[name]
     return {"split": SPLITS[name], "seed": SEEDS[name], "sequences": n_seq, "frames": n_frames,
             "size": list(cfg["size"]), "source_sha256": source_sha256(trainer=False)}
