@@ -180,12 +180,16 @@ def test_depth_by_range_against_the_exact_depth(bench, tmp_path, factor, abs_rel
 
 
 def test_data_hash_follows_what_makes_the_data(bench, tmp_path, monkeypatch):
-    for rel in ("train/loop.py", "commands/train.py", "synth/render.py", "builder.py"):
+    for rel in ("train/loop.py", "train/predict.py", "commands/train.py", "synth/render.py",
+                "builder.py"):
         (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / rel).write_text("x = 1\n")
     monkeypatch.setattr(bench, "PACKAGE", tmp_path)
     data, trainer = bench.source_sha256(trainer=False), bench.source_sha256(trainer=True)
     (tmp_path / "commands/train.py").write_text("x = 2\n")  # the command line
+    assert bench.source_sha256(trainer=False) == data
+    assert bench.source_sha256(trainer=True) == trainer
+    (tmp_path / "train/predict.py").write_text("x = 2\n")  # inference: preds are remade
     assert bench.source_sha256(trainer=False) == data
     assert bench.source_sha256(trainer=True) == trainer
     (tmp_path / "train/loop.py").write_text("x = 2\n")  # the trainer

@@ -18,6 +18,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="the preds.h5 to write")
     p.add_argument("--subset", choices=("train", "val", "all"), default="all")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    p.add_argument("--post-process", action="store_true",
+                   help="blend each disparity with Depth-net's prediction for the mirrored image "
+                        "(monodepth's post-processing: fixes the left border, where the right "
+                        "image has no match; twice the work)")
     p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's choice)")
     add_quiet(p)
     p.set_defaults(func=run)
@@ -30,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     from kitti_prep.train import predict
     subset = None if args.subset == "all" else args.subset
     report = predict(args.checkpoint, args.shards, args.out, subset=subset, device=args.device,
-                     quiet=args.quiet)
+                     post_process=args.post_process, quiet=args.quiet)
     print(f"wrote {report.n} predictions ({report.instances} instance motions) to {report.out}; "
           f"sizes from the {report.size_source} size")
     return 0

@@ -59,6 +59,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="halve both learning rates once after each of these steps (e.g. 2700 "
                         "3600 for --steps 4500: monodepth's schedule, at 3/5 and 4/5 of the run; "
                         "default: constant rates)")
+    p.add_argument("--ema-decay", type=float, default=0.0, metavar="D",
+                   help="keep a moving average of the weights with this decay per step and "
+                        "predict with it (0.999: about the last 1000 steps; default 0: none, "
+                        "the paper's)")
     p.add_argument("--max-instances", type=int, default=16, help="instance slots per sample")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--save-every", type=int, default=500, help="steps between checkpoints")
@@ -105,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
                       lr_depth=args.lr_depth, lr_objmotion=args.lr_objmotion,
                       lr_halve_at=tuple(args.lr_halve_at),
                       lambda_disp=args.lambda_disp, lambda_gc=args.lambda_gc,
-                      gc_centre=args.gc_centre, seed=args.seed, workers=args.workers,
+                      gc_centre=args.gc_centre, ema_decay=args.ema_decay, seed=args.seed, workers=args.workers,
                       device=args.device, save_every=args.save_every,
                       encoder_weights=args.encoder_weights,
                       model=ModelConfig(encoder=args.encoder, base_width=args.base_width))

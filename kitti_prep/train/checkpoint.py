@@ -13,6 +13,9 @@ A checkpoint is a ``torch.save`` dict loadable with ``weights_only=True``::
     depth_net       state dict
     objmotion_net   state dict
     optimizer       state dict (absent in weight-only files)
+    ema             optional (runs with ``ema_decay`` > 0): {"decay", "updates", "depth_net",
+                    "objmotion_net"}, the moving average of the weights
+                    (:mod:`kitti_prep.train.ema`), which predictions use
     rng             {"torch": ByteTensor, "cuda": [ByteTensor] or []}
 """
 

@@ -8,6 +8,10 @@ where the stage does not compute it), the instance count, the learning rates; fl
 ``config.json`` (the run's settings). Resuming reloads networks, optimiser, RNG states and step
 and continues the same sample stream (:class:`~kitti_prep.train.data.StepSampler`), so on CPU
 ``N`` steps in one go and ``k`` steps plus a resume to ``N`` give identical weights.
+
+With ``TrainConfig.ema_decay`` > 0 a checkpoint also holds the moving average of the weights
+(:mod:`kitti_prep.train.ema`), and the average is what :func:`load_networks` (so ``predict``)
+and ``init`` take; a resumed run continues the raw weights and the average both.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from kitti_prep.train.checkpoint import load_checkpoint, rng_state, save_checkpo
 from kitti_prep.train.data import StepSampler
 from kitti_prep.train.depth_net import DepthNet
 from kitti_prep.train.distributed import Context, RankSampler
+from kitti_prep.train.ema import WeightAverage
 from kitti_prep.train.objective import (GC_CENTRES, LOSS_TERMS, STAGES, LossWeights,
                                         forward_losses, stage_weights)
 from kitti_prep.train.objmotion_net import ObjMotionNet
@@ -85,6 +90,9 @@ class TrainConfig:
         lambda_gc: geometric-constraint weight (None: 1; 0 is the paper's ablation without L_gc).
         gc_centre: the instance centre of ``L_gc``, ``"median"`` (default) or ``"mean"`` (the
             paper's Eq. 5; :class:`~kitti_prep.train.objective.LossWeights` says why).
+        ema_decay: decay per step of a moving average of the weights that checkpoints keep
+            and predictions use (:mod:`kitti_prep.train.ema`; 0.999 averages about the last
+            1000 steps); 0: none (the paper's).
         seed: seed of the weights and of the sample stream.
         workers: DataLoader worker processes.
         device: ``"cpu"`` or ``"cuda"``.
@@ -104,6 +112,7 @@ class TrainConfig:
     lambda_disp: float | None = None
     lambda_gc: float | None = None
     gc_centre: str = "median"
+    ema_decay: float = 0.0
     seed: int = 0
     workers: int = 0
     device: str = "cpu"
@@ -124,6 +133,8 @@ class TrainConfig:
         if self.gc_centre not in GC_CENTRES:
             raise ConfigError(f"unknown gc_centre {self.gc_centre!r}; valid: "
                               f"{', '.join(GC_CENTRES)}")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ConfigError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.workers < 0:
             raise ConfigError(f"workers must be >= 0, got {self.workers}")
         if self.device not in ("cpu", "cuda"):
@@ -203,7 +214,8 @@ def _lr(opt: torch.optim.Optimizer, name: str) -> str:
 
 
 def load_networks(path: str | os.PathLike, device="cpu"):
-    """Networks of a checkpoint, ready for inference.
+    """Networks of a checkpoint, ready for inference: the averaged weights where the run kept
+    an average (``ema_decay`` > 0), else the weights of its last step.
 
     Returns:
         ``(depth_net, obj_net, checkpoint_dict)``, both networks in eval mode on ``device``.
@@ -214,8 +226,15 @@ def load_networks(path: str | os.PathLike, device="cpu"):
     ckpt = load_checkpoint(path, map_location=device)
     model = ModelConfig(**ckpt["model"])
     depth_net, obj_net = model.build()
-    _load_weights(depth_net, obj_net, ckpt, path)
+    _load_weights(depth_net, obj_net, evaluated_weights(ckpt), path)
     return depth_net.to(device).eval(), obj_net.to(device).eval(), ckpt
+
+
+def evaluated_weights(ckpt: dict) -> dict:
+    """``{"depth_net", "objmotion_net"}`` state dicts that predictions and ``init`` use: the
+    moving average (checkpoint key ``ema``) where the run kept one, else the last step's."""
+    source = ckpt.get("ema") or ckpt
+    return {"depth_net": source["depth_net"], "objmotion_net": source["objmotion_net"]}
 
 
 def _load_weights(depth_net, obj_net, ckpt: dict, path) -> None:
@@ -241,6 +260,7 @@ class _Run:
         device: where batches go (``cuda:LOCAL_RANK`` or ``cpu``).
         ctx: this process's place in a distributed run.
         start: steps already done (0, or the resumed checkpoint's step).
+        average: the moving average of the weights (``cfg.ema_decay`` > 0), or None.
     """
 
     cfg: TrainConfig
@@ -252,6 +272,7 @@ class _Run:
     device: torch.device
     ctx: Context
     start: int
+    average: WeightAverage | None = None
 
     @property
     def checkpoint(self) -> Path:
@@ -360,7 +381,12 @@ def _set_up(out: Path, cfg: TrainConfig, resume: bool, init) -> _Run:
         start = int(state["step"])
     weights = stage_weights(cfg.stage, cfg.lambda_disp, cfg.lambda_gc, cfg.gc_centre)
     _set_trainable(depth_net, obj_net, cfg.stage)
-    return _Run(cfg, out, depth_net, obj_net, opt, weights, device, ctx, start)
+    average = None
+    if cfg.ema_decay > 0:
+        average = WeightAverage({"depth_net": depth_net, "objmotion_net": obj_net}, cfg.ema_decay)
+        if state is not None and state.get("ema"):
+            average.load_state_dict(state["ema"])
+    return _Run(cfg, out, depth_net, obj_net, opt, weights, device, ctx, start, average)
 
 
 def _build_networks(cfg: TrainConfig, state: dict | None, init, ckpt_path: Path):
@@ -388,7 +414,10 @@ def _build_networks(cfg: TrainConfig, state: dict | None, init, ckpt_path: Path)
         if ModelConfig(**source["model"]) != cfg.model:
             cfg.model = ModelConfig(**source["model"])
             depth_net, obj_net = cfg.model.build()
-        _load_weights(depth_net, obj_net, source, ckpt_path if state is not None else init)
+        if state is not None:  # a resume continues the raw weights
+            _load_weights(depth_net, obj_net, state, ckpt_path)
+        else:  # init: the weights its predictions use
+            _load_weights(depth_net, obj_net, evaluated_weights(source), init)
     return depth_net, obj_net
 
 
@@ -482,6 +511,8 @@ def _step(run: _Run, batch: dict) -> tuple[dict[str, float], int]:
     terms["total"].backward()
     ddp.average_gradients([run.depth_net, run.obj_net], run.ctx)
     run.opt.step()
+    if run.average is not None:
+        run.average.update()
     values = ddp.average_scalars({k: float(v.detach()) for k, v in terms.items()}, run.ctx)
     return values, len(extra.get("batch_index", ()))
 
@@ -518,6 +549,8 @@ def _save(run: _Run, step: int, keep_history: bool = False) -> None:
         "depth_net": run.depth_net.state_dict(), "objmotion_net": run.obj_net.state_dict(),
         "optimizer": run.opt.state_dict(), "rng": rng_state(),
     }
+    if run.average is not None:
+        payload["ema"] = run.average.state_dict()
     save_checkpoint(run.checkpoint, payload)
     if keep_history:
         save_checkpoint(run.out / f"checkpoint-{step}.pt", payload)

@@ -28,6 +28,12 @@ attribute ``size_source`` says which (``"native"``, ``"shard"`` or ``"mixed"``),
 Depth-net's width-normalised disparity is turned into inverse depth at the shard size
 (``disp * W / (fx * |baseline|)``), resized bilinearly to the native size, and written as
 ``depth = 1 / inv`` and disparity ``fx_native * |baseline| * inv`` (native pixels).
+
+With ``post_process`` (``kitti-prep predict --post-process``; file attribute
+``post_process``) Depth-net also sees the mirrored image and the two disparities are blended
+by :func:`flip_average`, monodepth's post-processing (Godard et al. 2017, section 4.3): the
+pixels at a left image's left border have no match in the right image, so the net's guess there
+is replaced by the mirrored image's prediction, which sees them at its right border.
 """
 
 from __future__ import annotations
@@ -139,8 +145,41 @@ class _Writer:
         self.tmp.unlink(missing_ok=True)
 
 
+FLIP_BORDER = 0.05
+"""Width (fraction of the image) of the border band of :func:`flip_average` that takes one
+prediction alone; a ramp of the same width joins it to the average (monodepth's values)."""
+
+
+def flip_average(disp: torch.Tensor, disp_of_mirror: torch.Tensor) -> torch.Tensor:
+    """Blend a disparity map with the prediction for the mirrored image (monodepth's
+    post-processing).
+
+    Args:
+        disp: ``(B, 1, H, W)`` disparity predicted for the image.
+        disp_of_mirror: ``(B, 1, H, W)`` disparity predicted for the horizontally mirrored
+            image, in the mirrored image's columns (same units as ``disp``).
+
+    Returns:
+        ``(B, 1, H, W)``: the mean of ``disp`` and the mirrored-back ``disp_of_mirror``, except
+        in the leftmost :data:`FLIP_BORDER` of the columns, where the mirrored-back prediction
+        is used alone, and in the rightmost, where ``disp`` is (each joined to the mean by a
+        linear ramp of the same width). A map whose mirrored-back twin equals it is returned
+        unchanged.
+    """
+    if disp.shape != disp_of_mirror.shape or disp.dim() != 4:
+        raise ValueError(f"disp and disp_of_mirror must be two (B, 1, H, W) tensors of one "
+                         f"shape, got {tuple(disp.shape)} and {tuple(disp_of_mirror.shape)}")
+    w = disp.shape[-1]
+    x = torch.linspace(0.0, 1.0, w, dtype=disp.dtype, device=disp.device)
+    left = 1.0 - torch.clamp((x - FLIP_BORDER) / FLIP_BORDER, 0.0, 1.0)  # 1 at the left border
+    right = left.flip(0)
+    back = disp_of_mirror.flip(-1)
+    return right * disp + left * back + (1.0 - left - right) * 0.5 * (disp + back)
+
+
 @torch.no_grad()
-def predict_sample(sample: dict, depth_net, obj_net, m: int, device="cpu") -> dict:
+def predict_sample(sample: dict, depth_net, obj_net, m: int, device="cpu",
+                   post_process: bool = False) -> dict:
     """Predict one shard sample (a :class:`~kitti_prep.shards.ShardDataset` dict).
 
     Args:
@@ -148,6 +187,7 @@ def predict_sample(sample: dict, depth_net, obj_net, m: int, device="cpu") -> di
         depth_net, obj_net: networks in eval mode.
         m: instance slots of the output row.
         device: torch device.
+        post_process: blend with the prediction for the mirrored image (:func:`flip_average`).
 
     Returns:
         One row of ``preds.h5`` (numpy arrays at native size), plus ``native`` (bool: whether
@@ -157,6 +197,8 @@ def predict_sample(sample: dict, depth_net, obj_net, m: int, device="cpu") -> di
     left = left.permute(0, 3, 1, 2).float()[None] / 255.0  # (1, 3, 3, H, W)
     H, W = left.shape[-2:]
     disp_frac = depth_net(left[:, 1])[0]  # (1, 1, H, W), fraction of the shard width
+    if post_process:
+        disp_frac = flip_average(disp_frac, depth_net(left[:, 1].flip(-1))[0])
     native = "size_native" in sample and "K_native" in sample
     if native:
         h, w = (int(v) for v in sample["size_native"])
@@ -197,7 +239,8 @@ def predict_sample(sample: dict, depth_net, obj_net, m: int, device="cpu") -> di
 
 
 def predict(checkpoint: str | os.PathLike, shards: str | os.PathLike, out: str | os.PathLike, *,
-            subset: str | None = None, device: str = "cpu", quiet: bool = False) -> PredictReport:
+            subset: str | None = None, device: str = "cpu", post_process: bool = False,
+            quiet: bool = False) -> PredictReport:
     """Run a checkpoint over a shard folder and write ``preds.h5`` (module docstring).
 
     Args:
@@ -206,6 +249,8 @@ def predict(checkpoint: str | os.PathLike, shards: str | os.PathLike, out: str |
         out: the ``.h5`` file to write (via a temporary name, renamed when complete).
         subset: None (every triplet), ``"train"`` or ``"val"``.
         device: ``"cpu"`` or ``"cuda"``.
+        post_process: blend each disparity with the mirrored image's (:func:`flip_average`;
+            twice Depth-net's work).
         quiet: no progress bar.
 
     Returns:
@@ -234,7 +279,7 @@ def predict(checkpoint: str | os.PathLike, shards: str | os.PathLike, out: str |
     n_inst = 0
     try:
         for sample in tqdm(ds, total=len(ds), disable=quiet, unit="triplet", desc="predict"):
-            row = predict_sample(sample, depth_net, obj_net, m, device)
+            row = predict_sample(sample, depth_net, obj_net, m, device, post_process)
             if not row["native"]:
                 shard_keys.append(row["key"])
             n_inst += row["n_instances"]
@@ -246,7 +291,7 @@ def predict(checkpoint: str | os.PathLike, shards: str | os.PathLike, out: str |
         ds.close()
     source = "shard" if len(shard_keys) == len(ds) else ("mixed" if shard_keys else "native")
     attrs = {"size_source": source, "checkpoint": str(checkpoint), "shards": str(shards),
-             "stage": str(ckpt.get("stage", "")),
+             "stage": str(ckpt.get("stage", "")), "post_process": bool(post_process),
              "object_motion": OBJECT_MOTION_NONE if ckpt.get("stage") == "depth"
              else "ObjMotion-net"}
     if source == "mixed":

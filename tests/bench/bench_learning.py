@@ -58,18 +58,23 @@ CONFIGS = {
     # depth_lr, depth_halve_at: the depth stage's Adam rate and the fractions of its steps after
     # which it is halved (monodepth's 30 and 40 of 50 epochs); None: the trainer's default rate.
     # The CPU schedule is about 1/30 of the paper's steps, so it takes 3 times the paper's rate.
+    # ema_decay: the moving average of the weights of both stages (0: none); post_process:
+    # predictions blended with the mirrored image's (``predict --post-process``).
     "cpu": {"encoder": "resnet18", "base_width": 32, "size": (96, 320), "crop": None,
             "batch": 2, "depth_steps": 4500, "joint_steps": 400, "raw": (96, 4),
             "flow": (16, 3), "tracking": (2, 20), "threads": 2,
-            "depth_lr": 3e-4, "depth_halve_at": (0.6, 0.8)},
+            "depth_lr": 3e-4, "depth_halve_at": (0.6, 0.8), "ema_decay": 0.0,
+            "post_process": False},
     "gpu": {"encoder": "resnet50", "base_width": 64, "size": (192, 640), "crop": None,
             "batch": 2, "depth_steps": 20000, "joint_steps": 4000, "raw": (12, 60),
             "flow": (40, 3), "tracking": (4, 40), "threads": 8,
-            "depth_lr": None, "depth_halve_at": (0.6, 0.8)},
+            "depth_lr": None, "depth_halve_at": (0.6, 0.8), "ema_decay": 0.0,
+            "post_process": False},
     # a smoke test of the chain itself (a few minutes): nothing is expected to be learned
     "smoke": {"encoder": "resnet18", "base_width": 8, "size": (64, 192), "crop": None,
               "batch": 2, "depth_steps": 8, "joint_steps": 4, "raw": (1, 6), "flow": (2, 3),
-              "tracking": (1, 6), "threads": 2, "depth_lr": None, "depth_halve_at": ()},
+              "tracking": (1, 6), "threads": 2, "depth_lr": None, "depth_halve_at": (),
+              "ema_decay": 0.0, "post_process": False},
 }
 SEEDS = {"raw": 0, "flow": 1, "tracking": 2}
 SPLITS = {"raw": "raw", "flow": "flow2015", "tracking": "tracking"}
@@ -105,16 +110,22 @@ NOT_DATA = ("train", "commands", "evaluate", "plots", "cli.py", "__main__.py")
 benchmark does not call, and what only reads the data)."""
 
 
+NOT_TRAINING = ("train/predict.py",)
+"""Parts of ``kitti_prep/train`` that do not make a run's weights (predictions are made afresh
+by every :func:`evaluate`)."""
+
+
 def source_sha256(trainer: bool) -> str:
-    """sha256 over the package's Python sources: the trainer's (``kitti_prep/train``) when
-    ``trainer``, else what makes the data (synthesiser, build, readers: all but
-    :data:`NOT_DATA`)."""
+    """sha256 over the package's Python sources: the trainer's (``kitti_prep/train`` but
+    :data:`NOT_TRAINING`) when ``trainer``, else what makes the data (synthesiser, build,
+    readers: all but :data:`NOT_DATA`)."""
     import hashlib
 
     h = hashlib.sha256()
     for path in sorted(PACKAGE.rglob("*.py")):
         rel = path.relative_to(PACKAGE)
-        if (rel.parts[0] == "train" if trainer else rel.parts[0] not in NOT_DATA):
+        if ((rel.parts[0] == "train" and rel.as_posix() not in NOT_TRAINING) if trainer
+                else rel.parts[0] not in NOT_DATA):
             h.update(str(rel).encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()
 
@@ -196,11 +207,16 @@ def run_stage(work: Path, name: str, paths: dict, cfg: dict, stage: str, steps: 
 
 def depth_schedule(cfg: dict) -> dict:
     """The depth stage's ``TrainConfig`` overrides: its learning rate (where the configuration
-    sets one) and the halving steps."""
+    sets one), the halving steps and :func:`every_stage`'s."""
     out = {"lr_halve_at": tuple(round(f * cfg["depth_steps"]) for f in cfg["depth_halve_at"])}
     if cfg["depth_lr"] is not None:
         out["lr_depth"] = cfg["depth_lr"]
-    return out
+    return out | every_stage(cfg)
+
+
+def every_stage(cfg: dict) -> dict:
+    """``TrainConfig`` overrides of every stage: the weight average where one is set."""
+    return {"ema_decay": cfg["ema_decay"]} if cfg["ema_decay"] else {}
 
 
 def ego_only(pred: Path, out: Path) -> Path:
@@ -217,7 +233,8 @@ def ego_only(pred: Path, out: Path) -> Path:
     return out
 
 
-def evaluate(ckpt: Path, paths: dict, tag: str, device: str, ego: bool = False) -> dict:
+def evaluate(ckpt: Path, paths: dict, tag: str, device: str, ego: bool = False,
+             post_process: bool = False) -> dict:
     """Scene flow, depth and box metrics of one checkpoint (or its ego-motion-only variant)."""
     from kitti_prep.evaluate.benchmark import evaluate_boxes, evaluate_depth, evaluate_outliers
     from kitti_prep.train import predict
@@ -226,8 +243,8 @@ def evaluate(ckpt: Path, paths: dict, tag: str, device: str, ego: bool = False) 
     preds = {}
     for split in ("flow", "tracking"):
         p = ckpt.parent / f"preds-{split}-{ckpt.stem}.h5"
-        if not p.exists():
-            predict(ckpt, paths[f"{split}_shards"], p, device=device, quiet=True)
+        predict(ckpt, paths[f"{split}_shards"], p, device=device, post_process=post_process,
+                quiet=True)
         preds[split] = ego_only(p, p.with_name(p.stem + "-ego.h5")) if ego else p
     sf = evaluate_outliers("sceneflow", paths["flow_root"], pred_file=preds["flow"])
     out["sceneflow"] = {m: {g: round(v[g], 2) for g in ("bg", "fg", "all")}
@@ -285,10 +302,12 @@ def checkpoint_steps(run: Path) -> list[int]:
     return sorted(int(p.stem.split("-")[1]) for p in run.glob("checkpoint-*.pt"))
 
 
-def depth_rows(untrained: Path, depth: Path, paths: dict, device: str) -> list[dict]:
+def depth_rows(untrained: Path, depth: Path, paths: dict, device: str,
+               post_process: bool = False) -> list[dict]:
     """Rows of the untrained net and of each depth-stage checkpoint."""
-    return [evaluate(untrained, paths, "untrained", device)] + [
-        evaluate(depth / f"checkpoint-{s}.pt", paths, f"depth@{s}", device)
+    return [evaluate(untrained, paths, "untrained", device, post_process=post_process)] + [
+        evaluate(depth / f"checkpoint-{s}.pt", paths, f"depth@{s}", device,
+                 post_process=post_process)
         for s in checkpoint_steps(depth)]
 
 
@@ -323,6 +342,11 @@ def main(argv=None) -> int:
     ap.add_argument("--depth-halve-at", type=float, nargs="*", metavar="FRACTION",
                     help="fractions of the depth steps after which its rate halves instead of "
                          "the configuration's (none: constant)")
+    ap.add_argument("--ema-decay", type=float, metavar="D",
+                    help="a moving average of the weights in every stage (train --ema-decay) "
+                         "instead of the configuration's")
+    ap.add_argument("--post-process", action="store_true", default=None,
+                    help="predict with the mirrored image blended in (predict --post-process)")
     ap.add_argument("--depth-only", action="store_true",
                     help="stop after the depth stage's rows (for a schedule experiment)")
     args = ap.parse_args(argv)
@@ -331,6 +355,11 @@ def main(argv=None) -> int:
         cfg["depth_lr"] = args.depth_lr
     if args.depth_halve_at is not None:
         cfg["depth_halve_at"] = tuple(args.depth_halve_at)
+    if args.ema_decay is not None:
+        cfg["ema_decay"] = args.ema_decay
+    if args.post_process:
+        cfg["post_process"] = True
+    pp = cfg["post_process"]
     os.environ.setdefault("OMP_NUM_THREADS", str(args.threads or cfg["threads"]))
     import torch
 
@@ -355,25 +384,27 @@ def main(argv=None) -> int:
     if args.depth_only:
         print(json.dumps({"config": args.config, "settings": cfg, "device": args.device,
                           "seconds": seconds, "rows": depth_rows(untrained, depth, paths,
-                                                                 args.device)}, indent=1))
+                                                                 args.device, pp)}, indent=1))
         return 0
     t = time.time()
     joint = run_stage(work, "joint", paths, cfg, "joint", cfg["joint_steps"], last_depth,
-                      args.keep, args.device)
+                      args.keep, args.device, **every_stage(cfg))
     seconds["train_joint"] = round(time.time() - t, 1)
     t = time.time()
     no_gc = run_stage(work, "joint_no_gc", paths, cfg, "joint", cfg["joint_steps"], last_depth,
-                      args.keep, args.device, lambda_gc=0.0)
+                      args.keep, args.device, lambda_gc=0.0, **every_stage(cfg))
     seconds["train_joint_no_gc"] = round(time.time() - t, 1)
 
     t = time.time()
-    rows = depth_rows(untrained, depth, paths, args.device)
+    rows = depth_rows(untrained, depth, paths, args.device, pp)
     last_joint = joint / f"checkpoint-{cfg['joint_steps']}.pt"
     for s in checkpoint_steps(joint):
-        rows.append(evaluate(joint / f"checkpoint-{s}.pt", paths, f"joint@{s}", args.device))
+        rows.append(evaluate(joint / f"checkpoint-{s}.pt", paths, f"joint@{s}", args.device,
+                             post_process=pp))
     rows.append(evaluate(no_gc / f"checkpoint-{cfg['joint_steps']}.pt", paths,
-                         f"joint_no_gc@{cfg['joint_steps']}", args.device))
-    rows.append(evaluate(last_joint, paths, "ego-motion only", args.device, ego=True))
+                         f"joint_no_gc@{cfg['joint_steps']}", args.device, post_process=pp))
+    rows.append(evaluate(last_joint, paths, "ego-motion only", args.device, ego=True,
+                         post_process=pp))
     seconds["evaluate"] = round(time.time() - t, 1)
     print(json.dumps({"config": args.config, "settings": {k: v for k, v in cfg.items()},
                       "device": args.device, "torch_threads": torch.get_num_threads(),

@@ -239,3 +239,72 @@ def test_predict_sample_without_native_size_uses_the_shard_size():
     assert np.allclose(row["disp"] * row["depth"], s["K"][0, 0] * s["baseline"], rtol=1e-4)
     assert row["instance_class"].tolist() == [3, 0, 0] and row["n_instances"] == 1
     assert row["pseudo_motion"].shape == (3, 2, 4, 4)
+
+
+def _ramp(h=4, w=40):
+    return torch.linspace(0.01, 0.2, w).expand(1, 1, h, w).clone()
+
+
+def test_flip_average_takes_each_border_from_the_prediction_that_sees_it():
+    from kitti_prep.train.predict import FLIP_BORDER, flip_average
+
+    disp, mirror = _ramp(), 0.1 * torch.ones(1, 1, 4, 40)
+    out = flip_average(disp, mirror)
+    band = int(FLIP_BORDER * 39)  # columns whose x = c / 39 is inside the border band
+    assert torch.allclose(out[..., :band + 1], mirror[..., :band + 1])  # left: the mirrored one
+    assert torch.allclose(out[..., -band - 1:], disp[..., -band - 1:])  # right: the image's own
+    middle = slice(2 * band + 2, 40 - 2 * band - 2)  # past both ramps: the mean
+    assert torch.allclose(out[..., middle], 0.5 * (disp + mirror)[..., middle])
+    assert (out >= torch.minimum(disp, mirror) - 1e-7).all()
+    assert (out <= torch.maximum(disp, mirror) + 1e-7).all()
+
+
+def test_flip_average_keeps_a_map_that_its_mirror_reproduces():
+    from kitti_prep.train.predict import flip_average
+
+    disp = torch.rand(2, 1, 5, 33)
+    assert torch.allclose(flip_average(disp, disp.flip(-1)), disp)
+
+
+def test_flip_average_refuses_mismatched_shapes():
+    from kitti_prep.train.predict import flip_average
+
+    with pytest.raises(ValueError, match=r"disp and disp_of_mirror .* \(1, 1, 4, 40\) and "
+                                         r"\(1, 1, 4, 39\)"):
+        flip_average(_ramp(), _ramp(w=39))
+
+
+def test_predict_sample_post_process_blends_with_the_mirrored_image():
+    from kitti_prep.train import ModelConfig
+    from kitti_prep.train.predict import flip_average, predict_sample
+    from .train_scene import numpy_sample
+
+    s, _ = numpy_sample(size=(64, 128))
+    depth_net, obj_net = ModelConfig("resnet18", base_width=4, obj_width=4).build()
+    depth_net, obj_net = depth_net.eval(), obj_net.eval()
+    plain = predict_sample(s, depth_net, obj_net, m=3)
+    post = predict_sample(s, depth_net, obj_net, m=3, post_process=True)
+    image = torch.from_numpy(np.ascontiguousarray(s["left"][1])).permute(2, 0, 1)[None] / 255.0
+    with torch.no_grad():
+        want = flip_average(depth_net(image)[0], depth_net(image.flip(-1))[0])
+    fx_b = float(s["K"][0][0]) * abs(float(s["baseline"]))
+    assert np.allclose(post["disp"], want[0, 0].numpy() * 128, rtol=1e-4, atol=1e-4)
+    assert np.allclose(post["disp"] * post["depth"], fx_b, rtol=1e-4)
+    assert not np.allclose(post["disp"], plain["disp"])  # the random net is not mirror-symmetric
+    assert np.array_equal(post["pseudo_motion"], plain["pseudo_motion"])
+
+
+def test_cli_predict_post_process_is_recorded(shards, trained, tmp_path):
+    out = tmp_path / "preds.h5"
+    assert main(["predict", "--checkpoint", str(trained / "obj" / "checkpoint.pt"),
+                 "--shards", str(shards), "--out", str(out), "--post-process", "-q"]) == 0
+    with h5py.File(out, "r") as f:
+        assert bool(f.attrs["post_process"]) is True
+
+
+def test_cli_train_ema_decay_reaches_the_checkpoint(shards, tmp_path):
+    assert _train(shards, tmp_path / "r", "depth", 2, "--ema-decay", "0.5") == 0
+    config = json.loads((tmp_path / "r" / "config.json").read_text())
+    assert config["train"]["ema_decay"] == 0.5
+    ckpt = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)
+    assert ckpt["ema"]["decay"] == 0.5 and ckpt["ema"]["updates"] == 2
