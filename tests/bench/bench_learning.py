@@ -58,23 +58,21 @@ CONFIGS = {
     # depth_lr, depth_halve_at: the depth stage's Adam rate and the fractions of its steps after
     # which it is halved (monodepth's 30 and 40 of 50 epochs); None: the trainer's default rate.
     # The CPU schedule is about 1/30 of the paper's steps, so it takes 3 times the paper's rate.
-    # ema_decay: the moving average of the weights of both stages (0: none); post_process:
-    # predictions blended with the mirrored image's (``predict --post-process``).
+    # ema_decay: the moving average of the weights (train --ema-decay) in every stage, which
+    # the rows evaluate (0: none, the last step's weights).
     "cpu": {"encoder": "resnet18", "base_width": 32, "size": (96, 320), "crop": None,
             "batch": 2, "depth_steps": 4500, "joint_steps": 400, "raw": (96, 4),
             "flow": (16, 3), "tracking": (2, 20), "threads": 2,
-            "depth_lr": 3e-4, "depth_halve_at": (0.6, 0.8), "ema_decay": 0.0,
-            "post_process": False},
+            "depth_lr": 3e-4, "depth_halve_at": (0.6, 0.8), "ema_decay": 0.999},
     "gpu": {"encoder": "resnet50", "base_width": 64, "size": (192, 640), "crop": None,
             "batch": 2, "depth_steps": 20000, "joint_steps": 4000, "raw": (12, 60),
             "flow": (40, 3), "tracking": (4, 40), "threads": 8,
-            "depth_lr": None, "depth_halve_at": (0.6, 0.8), "ema_decay": 0.0,
-            "post_process": False},
+            "depth_lr": None, "depth_halve_at": (0.6, 0.8), "ema_decay": 0.999},
     # a smoke test of the chain itself (a few minutes): nothing is expected to be learned
     "smoke": {"encoder": "resnet18", "base_width": 8, "size": (64, 192), "crop": None,
               "batch": 2, "depth_steps": 8, "joint_steps": 4, "raw": (1, 6), "flow": (2, 3),
               "tracking": (1, 6), "threads": 2, "depth_lr": None, "depth_halve_at": (),
-              "ema_decay": 0.0, "post_process": False},
+              "ema_decay": 0.0},
 }
 SEEDS = {"raw": 0, "flow": 1, "tracking": 2}
 SPLITS = {"raw": "raw", "flow": "flow2015", "tracking": "tracking"}
@@ -233,9 +231,9 @@ def ego_only(pred: Path, out: Path) -> Path:
     return out
 
 
-def evaluate(ckpt: Path, paths: dict, tag: str, device: str, ego: bool = False,
-             post_process: bool = False) -> dict:
-    """Scene flow, depth and box metrics of one checkpoint (or its ego-motion-only variant)."""
+def evaluate(ckpt: Path, paths: dict, tag: str, device: str, ego: bool = False) -> dict:
+    """Scene flow, depth and box metrics of one checkpoint (or its ego-motion-only variant);
+    ``post_processed``: D1 and the depth metrics again with ``predict --post-process``."""
     from kitti_prep.evaluate.benchmark import evaluate_boxes, evaluate_depth, evaluate_outliers
     from kitti_prep.train import predict
 
@@ -243,8 +241,7 @@ def evaluate(ckpt: Path, paths: dict, tag: str, device: str, ego: bool = False,
     preds = {}
     for split in ("flow", "tracking"):
         p = ckpt.parent / f"preds-{split}-{ckpt.stem}.h5"
-        predict(ckpt, paths[f"{split}_shards"], p, device=device, post_process=post_process,
-                quiet=True)
+        predict(ckpt, paths[f"{split}_shards"], p, device=device, quiet=True)
         preds[split] = ego_only(p, p.with_name(p.stem + "-ego.h5")) if ego else p
     sf = evaluate_outliers("sceneflow", paths["flow_root"], pred_file=preds["flow"])
     out["sceneflow"] = {m: {g: round(v[g], 2) for g in ("bg", "fg", "all")}
@@ -253,6 +250,12 @@ def evaluate(ckpt: Path, paths: dict, tag: str, device: str, ego: bool = False,
     out["depth"] = {k: round(float(dep[k]), 4) for k in ("abs_rel", "sq_rel", "rmse", "rmse_log",
                                                           "a1", "a2", "a3")}
     out["depth_by_range"] = depth_by_range(preds["flow"], paths["flow_root"])
+    pp = ckpt.parent / f"preds-flow-{ckpt.stem}-pp.h5"
+    predict(ckpt, paths["flow_shards"], pp, device=device, post_process=True, quiet=True)
+    d1 = evaluate_outliers("disparity", paths["flow_root"], pred_file=pp)["metrics"]["D1"]
+    dep_pp = evaluate_depth(paths["flow_root"], pred_file=pp)
+    out["post_processed"] = {"D1": {g: round(d1[g], 2) for g in ("bg", "fg", "all")},
+                             "depth": {k: round(float(dep_pp[k]), 4) for k in out["depth"]}}
     rows = []
     for label_file in sorted((paths["tracking_root"] / "training" / "label_02").glob("*.txt")):
         rows += evaluate_boxes(preds["tracking"], paths["tracking_root"], label_file.stem)["objects"]
@@ -302,12 +305,10 @@ def checkpoint_steps(run: Path) -> list[int]:
     return sorted(int(p.stem.split("-")[1]) for p in run.glob("checkpoint-*.pt"))
 
 
-def depth_rows(untrained: Path, depth: Path, paths: dict, device: str,
-               post_process: bool = False) -> list[dict]:
+def depth_rows(untrained: Path, depth: Path, paths: dict, device: str) -> list[dict]:
     """Rows of the untrained net and of each depth-stage checkpoint."""
-    return [evaluate(untrained, paths, "untrained", device, post_process=post_process)] + [
-        evaluate(depth / f"checkpoint-{s}.pt", paths, f"depth@{s}", device,
-                 post_process=post_process)
+    return [evaluate(untrained, paths, "untrained", device)] + [
+        evaluate(depth / f"checkpoint-{s}.pt", paths, f"depth@{s}", device)
         for s in checkpoint_steps(depth)]
 
 
@@ -345,8 +346,6 @@ def main(argv=None) -> int:
     ap.add_argument("--ema-decay", type=float, metavar="D",
                     help="a moving average of the weights in every stage (train --ema-decay) "
                          "instead of the configuration's")
-    ap.add_argument("--post-process", action="store_true", default=None,
-                    help="predict with the mirrored image blended in (predict --post-process)")
     ap.add_argument("--depth-only", action="store_true",
                     help="stop after the depth stage's rows (for a schedule experiment)")
     args = ap.parse_args(argv)
@@ -357,9 +356,6 @@ def main(argv=None) -> int:
         cfg["depth_halve_at"] = tuple(args.depth_halve_at)
     if args.ema_decay is not None:
         cfg["ema_decay"] = args.ema_decay
-    if args.post_process:
-        cfg["post_process"] = True
-    pp = cfg["post_process"]
     os.environ.setdefault("OMP_NUM_THREADS", str(args.threads or cfg["threads"]))
     import torch
 
@@ -384,7 +380,7 @@ def main(argv=None) -> int:
     if args.depth_only:
         print(json.dumps({"config": args.config, "settings": cfg, "device": args.device,
                           "seconds": seconds, "rows": depth_rows(untrained, depth, paths,
-                                                                 args.device, pp)}, indent=1))
+                                                                 args.device)}, indent=1))
         return 0
     t = time.time()
     joint = run_stage(work, "joint", paths, cfg, "joint", cfg["joint_steps"], last_depth,
@@ -396,15 +392,13 @@ def main(argv=None) -> int:
     seconds["train_joint_no_gc"] = round(time.time() - t, 1)
 
     t = time.time()
-    rows = depth_rows(untrained, depth, paths, args.device, pp)
+    rows = depth_rows(untrained, depth, paths, args.device)
     last_joint = joint / f"checkpoint-{cfg['joint_steps']}.pt"
     for s in checkpoint_steps(joint):
-        rows.append(evaluate(joint / f"checkpoint-{s}.pt", paths, f"joint@{s}", args.device,
-                             post_process=pp))
+        rows.append(evaluate(joint / f"checkpoint-{s}.pt", paths, f"joint@{s}", args.device))
     rows.append(evaluate(no_gc / f"checkpoint-{cfg['joint_steps']}.pt", paths,
-                         f"joint_no_gc@{cfg['joint_steps']}", args.device, post_process=pp))
-    rows.append(evaluate(last_joint, paths, "ego-motion only", args.device, ego=True,
-                         post_process=pp))
+                         f"joint_no_gc@{cfg['joint_steps']}", args.device))
+    rows.append(evaluate(last_joint, paths, "ego-motion only", args.device, ego=True))
     seconds["evaluate"] = round(time.time() - t, 1)
     print(json.dumps({"config": args.config, "settings": {k: v for k, v in cfg.items()},
                       "device": args.device, "torch_threads": torch.get_num_threads(),
