@@ -16,20 +16,24 @@ The chain, all on synthetic KITTI with exact ground truth (:mod:`kitti_prep.synt
    ``synth --split tracking`` (a third seed) built for the box evaluation;
 2. ``train --stage depth`` with the paper's loss weights and the configuration's schedule (the
    CPU one: Adam 3e-4, halved at 3/5 and 4/5 of the steps; the GPU one: the paper's 1e-4,
-   halved the same way), checkpoints at 1/4, 1/2, 3/4 and the end (plus the untrained net);
+   halved the same way) and a moving average of the weights (``train --ema-decay 0.999``, what
+   the checkpoints are evaluated with), checkpoints at 1/4, 1/2, 3/4 and the end (plus the
+   untrained net);
 3. ``train --stage joint`` from the depth stage's last checkpoint, with ``L_gc`` and without it
-   (``lambda_gc = 0``, the paper's ablation);
+   (``lambda_gc = 0``, the paper's ablation), the same average;
 4. for each checkpoint: ``predict`` on the evaluation and tracking shards, then ``evaluate
    sceneflow`` (D1, D2, Fl, SF; bg / fg / all, pixel-weighted over the GT of the 16 training
    scenes), ``evaluate depth`` and ``evaluate boxes`` (bird's-view and 3D IoU of the labelled
    boxes moved by the predicted motion, overall and on the moving objects only), and abs rel
    against the synthesiser's dense depth split by objects / the rest and by range
    (``depth_by_range``: ``abs_rel_part`` is each part's share of the dense abs rel);
+   ``post_processed``: D1 and the depth metrics again with ``predict --post-process``;
 5. the row ``ego-motion only`` takes the joint stage's depth and replaces every instance motion
    by the ego-motion (what a method without ObjMotion-net would predict).
 
 A schedule experiment: ``--depth-lr 1e-3 --depth-halve-at 0.6 0.8 --depth-only`` (in its own
-``--work``, or ``--keep`` retrains the main run's depth stage with it).
+``--work``, or ``--keep`` retrains the main run's depth stage with it); ``--ema-decay 0`` gives
+the last step's weights instead of the average.
 
 ``--keep`` reuses the data and runs already in ``--work`` when everything that made them is
 unchanged: each records its inputs (``NAME_bench_inputs.json`` beside a split's data: split,
