@@ -197,3 +197,22 @@ def test_data_hash_follows_what_makes_the_data(bench, tmp_path, monkeypatch):
     assert bench.source_sha256(trainer=True) != trainer
     (tmp_path / "synth/render.py").write_text("x = 2\n")  # the synthesiser
     assert bench.source_sha256(trainer=False) != data
+
+
+@pytest.mark.train
+def test_keep_shares_the_depth_stage_between_objmotion_inputs(bench, fake_build, fake_train,
+                                                              tmp_path):
+    cfg = dict(bench.CONFIGS["smoke"])
+    paths = bench.make_data(tmp_path, cfg, keep=True)
+    init = tmp_path / "init.pt"
+    init.write_bytes(b"depth A")
+    bench.run_stage(tmp_path, "depth", paths, cfg, "depth", 4, None, True, "cpu")
+    bench.run_stage(tmp_path, "joint", paths, cfg, "joint", 4, init, True, "cpu")
+    full = dict(cfg, obj_input="full")
+    bench.run_stage(tmp_path, "depth", paths, full, "depth", 4, None, True, "cpu")
+    bench.run_stage(tmp_path, "joint", paths, full, "joint", 4, init, True, "cpu")
+    assert [t[0] for t in fake_train] == ["depth", "joint", "joint"]  # depth reused
+    record = json.loads((tmp_path / "joint" / bench.INPUTS_FILE).read_text())
+    assert record["train_config"]["model"]["obj_input"] == "full"
+    depth = json.loads((tmp_path / "depth" / bench.INPUTS_FILE).read_text())
+    assert depth["train_config"]["model"]["obj_input"] == "crop"

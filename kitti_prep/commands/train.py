@@ -32,6 +32,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "what the CPU configuration of tests/bench/bench_learning.py uses")
     p.add_argument("--base-width", type=int, default=64,
                    help="encoder stem width (64 standard; smaller = tiny nets for smoke tests)")
+    p.add_argument("--obj-input", choices=("crop", "full"), default="crop",
+                   help="ObjMotion-net's image input: the instance's box resampled to 64x128 "
+                        "with its viewing rays (default), or the paper's whole masked image")
     p.add_argument("--encoder-weights", metavar="PTH",
                    help="torchvision-format ResNet weights (a local file) for the encoder")
     p.add_argument("--workers", type=int, default=0, help="DataLoader worker processes")
@@ -112,7 +115,8 @@ def run(args: argparse.Namespace) -> int:
                       gc_centre=args.gc_centre, ema_decay=args.ema_decay, seed=args.seed, workers=args.workers,
                       device=args.device, save_every=args.save_every,
                       encoder_weights=args.encoder_weights,
-                      model=ModelConfig(encoder=args.encoder, base_width=args.base_width))
+                      model=ModelConfig(encoder=args.encoder, base_width=args.base_width,
+                                        obj_input=args.obj_input))
     result = train(data, args.out, cfg, resume=args.resume, init=args.init, quiet=args.quiet,
                    on_checkpoint=_curves_writer())
     losses = ", ".join(f"{k} {v:.4f}" for k, v in result.last.items())

@@ -3,12 +3,13 @@
 A checkpoint is a ``torch.save`` dict loadable with ``weights_only=True``::
 
     format          "kitti-prep-checkpoint"
-    version         3 (2 is read too: its Depth-net had independent scale heads,
+    version         4 (3 and 2 are read too: their ObjMotion-net saw the whole masked image,
+                    ``obj_input="full"``; version 2's Depth-net had independent scale heads,
                     ``coarse_to_fine="none"``; version 1 predicted inverse depth and is refused)
     step            int, steps done
     stage           "depth" | "joint" | "objmotion"
     model           dict: encoder, base_width, obj_width, max_disparity, init_disparity,
-                    coarse_to_fine
+                    coarse_to_fine, obj_input
     train           dict: the TrainConfig of the run (JSON-able values)
     depth_net       state dict
     objmotion_net   state dict
@@ -29,8 +30,8 @@ import torch
 from kitti_prep.errors import CheckpointError
 
 FORMAT = "kitti-prep-checkpoint"
-VERSION = 3
-READABLE = (2, 3)
+VERSION = 4
+READABLE = (2, 3, 4)
 
 
 def save_checkpoint(path: str | os.PathLike, payload: dict) -> Path:
@@ -67,8 +68,11 @@ def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict:
     if data.get("version") not in READABLE:
         raise CheckpointError(f"checkpoint {path} has version {data.get('version')}, this "
                               f"kitti-prep reads versions {', '.join(map(str, READABLE))}")
-    if data["version"] == 2 and isinstance(data.get("model"), dict):
-        data["model"].setdefault("coarse_to_fine", "none")
+    if isinstance(data.get("model"), dict):
+        if data["version"] == 2:
+            data["model"].setdefault("coarse_to_fine", "none")
+        if data["version"] <= 3:
+            data["model"].setdefault("obj_input", "full")
     return data
 
 

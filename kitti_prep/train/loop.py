@@ -19,7 +19,7 @@ from __future__ import annotations
 import csv
 import json
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -34,7 +34,7 @@ from kitti_prep.train.distributed import Context, RankSampler
 from kitti_prep.train.ema import WeightAverage
 from kitti_prep.train.objective import (GC_CENTRES, LOSS_TERMS, STAGES, LossWeights,
                                         forward_losses, stage_weights)
-from kitti_prep.train.objmotion_net import ObjMotionNet
+from kitti_prep.train.objmotion_net import INPUT_MODES, ObjMotionNet
 from kitti_prep.train.resnet import ENCODERS
 
 LOG_FLUSH_EVERY = 10
@@ -53,6 +53,8 @@ class ModelConfig:
             the image width (:class:`~kitti_prep.train.depth_net.DepthNet`).
         coarse_to_fine: how Depth-net's scales build on each other (``"residual"``,
             ``"concat"`` or ``"none"``; :mod:`kitti_prep.train.depth_net`).
+        obj_input: ObjMotion-net's image input, ``"crop"`` (the instance's box, default) or
+            ``"full"`` (the paper's whole masked image; :mod:`kitti_prep.train.objmotion_net`).
     """
 
     encoder: str = "resnet50"
@@ -61,6 +63,7 @@ class ModelConfig:
     max_disparity: float = 0.3
     init_disparity: float = 0.03
     coarse_to_fine: str = "residual"
+    obj_input: str = "crop"
 
     def build(self) -> tuple[DepthNet, ObjMotionNet]:
         """Fresh networks of this architecture (random weights)."""
@@ -68,7 +71,10 @@ class ModelConfig:
             raise ConfigError(f"unknown encoder {self.encoder!r}; valid: {', '.join(ENCODERS)}")
         depth = DepthNet(self.encoder, self.base_width, self.max_disparity, self.init_disparity,
                          self.coarse_to_fine)
-        return depth, ObjMotionNet(self.obj_width)
+        if self.obj_input not in INPUT_MODES:
+            raise ConfigError(f"unknown obj_input {self.obj_input!r}; valid: "
+                              f"{', '.join(INPUT_MODES)}")
+        return depth, ObjMotionNet(self.obj_width, input_mode=self.obj_input)
 
 
 @dataclass
@@ -238,10 +244,12 @@ def evaluated_weights(ckpt: dict) -> dict:
 
 
 def _load_weights(depth_net, obj_net, ckpt: dict, path) -> None:
-    """Load a checkpoint's two state dicts; weights of another architecture are one error."""
+    """Load a checkpoint's two state dicts (only Depth-net's where ``obj_net`` is None);
+    weights of another architecture are one error."""
     try:
         depth_net.load_state_dict(ckpt["depth_net"])
-        obj_net.load_state_dict(ckpt["objmotion_net"])
+        if obj_net is not None:
+            obj_net.load_state_dict(ckpt["objmotion_net"])
     except RuntimeError as exc:
         raise CheckpointError(f"checkpoint {path}: weights do not fit the stored architecture "
                               f"(written by another kitti-prep version?): {exc}") from None
@@ -303,7 +311,8 @@ def train(dataset: Dataset, out: str | os.PathLike, cfg: TrainConfig, *, resume:
         resume: continue from ``out/checkpoint.pt`` (same stage and architecture).
         init: start the networks from this checkpoint's weights (not its optimiser or step);
             e.g. the ``joint`` stage from a ``depth`` run. Its architecture replaces
-            ``cfg.model``.
+            ``cfg.model``, but for a ``depth``-stage checkpoint, whose ObjMotion-net was never
+            trained: then ``cfg.model.obj_input`` stands and ObjMotion-net starts fresh.
         quiet: no progress bar.
         on_checkpoint: called with the run folder after each checkpoint is written (rank 0),
             e.g. to redraw the training curves.
@@ -411,13 +420,18 @@ def _build_networks(cfg: TrainConfig, state: dict | None, init, ckpt_path: Path)
         load_encoder_weights(depth_net.encoder, cfg.encoder_weights)
     source = state if state is not None else (load_checkpoint(init) if init is not None else None)
     if source is not None:
-        if ModelConfig(**source["model"]) != cfg.model:
-            cfg.model = ModelConfig(**source["model"])
+        model = ModelConfig(**source["model"])
+        fresh_obj = state is None and source.get("stage") == "depth"  # never trained
+        if fresh_obj:
+            model = replace(model, obj_input=cfg.model.obj_input)
+        if model != cfg.model:
+            cfg.model = model
             depth_net, obj_net = cfg.model.build()
         if state is not None:  # a resume continues the raw weights
             _load_weights(depth_net, obj_net, state, ckpt_path)
         else:  # init: the weights its predictions use
-            _load_weights(depth_net, obj_net, evaluated_weights(source), init)
+            _load_weights(depth_net, None if fresh_obj else obj_net, evaluated_weights(source),
+                          init)
     return depth_net, obj_net
 
 

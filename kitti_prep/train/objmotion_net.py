@@ -10,7 +10,20 @@ as in :func:`kitti_prep.geometry.matrix_from_euler`.
 The masked triplet shows the object's motion relative to the camera; to tell the object's own
 motion from the camera's, the net is also given the ego-motion: its 6-DoF vectors (t->t-1,
 t->t+1; metres and radians, :func:`matrix_to_motion`) enter as 12 constant input channels
-beside the 9 image channels.
+beside the image channels.
+
+Two inputs (``input_mode``): ``"crop"`` (default) is the masked triplet cropped to the box
+around the instance's three masks and resampled to :data:`CROP_SIZE`, with two more channels,
+the viewing ray ``((u - cx) / fx, (v - cy) / fy)`` of every crop pixel, so the crop still says
+where the object is and how large it looks (:func:`kitti_prep.train.objective.instance_crops`);
+``"full"`` is the paper's whole masked image. A KITTI car covers well under 1 % of a 96x320
+image, and in the whole image seven strided layers average it away; in the crop it fills the
+input. The convolutions start with He-normal weights (fan-in, ReLU gain) and zero biases:
+with torch's default initialisation (weights at a sixth of that variance, random biases) the
+image's part of the signal fades through the seven layers, the biases' part does not, and
+every instance reaches the prediction layer with about the same features
+(``tests/bench/bench_objmotion_oracle.py`` measures both, and what each input learns when the
+depth is exact).
 
 The output is the object's *own* motion ``M`` in camera-t coordinates (where the instance's
 points at t are at time s); the pseudo motion that warps its pixels, camera t -> camera s, is
@@ -30,6 +43,9 @@ from kitti_prep.train.warp import rigid_inverse
 
 _CHANNELS = (16, 32, 64, 128, 256, 256, 256)
 EGO_CHANNELS = 12
+INPUT_MODES = ("crop", "full")
+CROP_SIZE = (64, 128)  # (height, width): seven stride-2 layers reduce it to one cell
+RAY_CHANNELS = 2
 _KERNELS = (7, 5, 3, 3, 3, 3, 3)
 
 
@@ -40,20 +56,34 @@ class ObjMotionNet(nn.Module):
         width: channels of the first layer (16 standard); later layers scale with it.
         translation_scale: factor on the raw translation outputs (1: metres).
         rotation_scale: factor on the raw angle outputs (0.01).
+        input_mode: ``"crop"`` or ``"full"`` (module docstring).
 
-    Input to :meth:`forward`: masked triplets (N, 9, H, W) float (RGB in [0, 1], zero outside
-    the mask) and the ego-motion vectors (N, 2, 6) of each instance's sample. Output: (N, 2, 6) float, the object's own motion: ``[..., :3]`` translation in
+    Input to :meth:`forward`: per instance the image channels, (N, 11, 64, 128) for ``"crop"``
+    (9 masked RGB channels in [0, 1], zero outside the mask, then the 2 ray channels) or
+    (N, 9, H, W) for ``"full"``, and the ego-motion vectors (N, 2, 6) of each instance's
+    sample. Output: (N, 2, 6) float, the object's own motion: ``[..., :3]`` translation in
     metres, ``[..., 3:]`` Euler angles ``(rx, ry, rz)`` in radians; index 0 is t->t-1, index 1
     is t->t+1.
+
+    Raises:
+        ValueError: unknown ``input_mode``.
     """
 
     def __init__(self, width: int = 16, translation_scale: float = 1.0,
-                 rotation_scale: float = 0.01):
+                 rotation_scale: float = 0.01, input_mode: str = "crop"):
         super().__init__()
-        layers, c_in = [], 9 + EGO_CHANNELS
+        if input_mode not in INPUT_MODES:
+            raise ValueError(f"input_mode must be one of {', '.join(INPUT_MODES)}, got "
+                             f"{input_mode!r}")
+        self.input_mode = input_mode
+        self.image_channels = 9 + (RAY_CHANNELS if input_mode == "crop" else 0)
+        layers, c_in = [], self.image_channels + EGO_CHANNELS
         for c, k in zip(_CHANNELS, _KERNELS):
             c_out = max(4, c * width // 16)
-            layers += [nn.Conv2d(c_in, c_out, k, 2, k // 2), nn.ReLU(inplace=True)]
+            conv = nn.Conv2d(c_in, c_out, k, 2, k // 2)
+            nn.init.kaiming_normal_(conv.weight, nonlinearity="relu")
+            nn.init.zeros_(conv.bias)
+            layers += [conv, nn.ReLU(inplace=True)]
             c_in = c_out
         self.convs = nn.Sequential(*layers)
         self.pred = nn.Conv2d(c_in, 12, 1)
@@ -63,8 +93,10 @@ class ObjMotionNet(nn.Module):
         self.register_buffer("output_scale", scale, persistent=False)
 
     def forward(self, triplets: torch.Tensor, ego: torch.Tensor) -> torch.Tensor:
-        if triplets.ndim != 4 or triplets.shape[1] != 9:
-            raise ShapeError(f"ObjMotionNet expects (N, 9, H, W), got {tuple(triplets.shape)}")
+        c = self.image_channels
+        if triplets.ndim != 4 or triplets.shape[1] != c:
+            raise ShapeError(f"ObjMotionNet ({self.input_mode!r} input) expects (N, {c}, H, W), "
+                             f"got {tuple(triplets.shape)}")
         if ego.shape != (triplets.shape[0], 2, 6):
             raise ShapeError(f"ObjMotionNet expects ego-motion vectors (N, 2, 6), got "
                              f"{tuple(ego.shape)}")

@@ -49,7 +49,7 @@ import torch.nn.functional as F
 
 from kitti_prep.errors import ConfigError
 from kitti_prep.geometry import resize_labels
-from kitti_prep.train.objective import masked_triplets, select_instances
+from kitti_prep.train.objective import objmotion_input, select_instances
 from kitti_prep.train.objmotion_net import matrix_to_motion, motion_to_matrix, pseudo_motion
 
 OBJECT_MOTION_NONE = "none (a depth-stage checkpoint: instances move with the ego-motion)"
@@ -224,8 +224,9 @@ def predict_sample(sample: dict, depth_net, obj_net, m: int, device="cpu",
     bi, ii = select_instances(labels[:, 1], classes_t, limit=m)
     if len(bi):
         T_t = torch.from_numpy(T).to(device)[None].expand(len(bi), 2, 4, 4)
-        O = motion_to_matrix(obj_net(masked_triplets(left, labels, bi, ii),
-                                     matrix_to_motion(T_t)))  # (N, 2, 4, 4)
+        K_shard = torch.from_numpy(np.asarray(sample["K"], np.float32)).to(device)[None]
+        x = objmotion_input(obj_net, left, labels, K_shard, bi, ii)
+        O = motion_to_matrix(obj_net(x, matrix_to_motion(T_t)))  # (N, 2, 4, 4)
         P = pseudo_motion(T_t, O)
         for n, i in enumerate(ii.tolist()):
             pseudo[i - 1] = P[n].cpu().numpy()

@@ -63,20 +63,23 @@ CONFIGS = {
     # which it is halved (monodepth's 30 and 40 of 50 epochs); None: the trainer's default rate.
     # The CPU schedule is about 1/30 of the paper's steps, so it takes 3 times the paper's rate.
     # ema_decay: the moving average of the weights (train --ema-decay) in every stage, which
-    # the rows evaluate (0: none, the last step's weights).
+    # the rows evaluate (0: none, the last step's weights). obj_input: ObjMotion-net's input in
+    # the joint stages (train --obj-input).
     "cpu": {"encoder": "resnet18", "base_width": 32, "size": (96, 320), "crop": None,
             "batch": 2, "depth_steps": 4500, "joint_steps": 400, "raw": (96, 4),
             "flow": (16, 3), "tracking": (2, 20), "threads": 2,
-            "depth_lr": 3e-4, "depth_halve_at": (0.6, 0.8), "ema_decay": 0.999},
+            "depth_lr": 3e-4, "depth_halve_at": (0.6, 0.8), "ema_decay": 0.999,
+            "obj_input": "crop"},
     "gpu": {"encoder": "resnet50", "base_width": 64, "size": (192, 640), "crop": None,
             "batch": 2, "depth_steps": 20000, "joint_steps": 4000, "raw": (12, 60),
             "flow": (40, 3), "tracking": (4, 40), "threads": 8,
-            "depth_lr": None, "depth_halve_at": (0.6, 0.8), "ema_decay": 0.999},
+            "depth_lr": None, "depth_halve_at": (0.6, 0.8), "ema_decay": 0.999,
+            "obj_input": "crop"},
     # a smoke test of the chain itself (a few minutes): nothing is expected to be learned
     "smoke": {"encoder": "resnet18", "base_width": 8, "size": (64, 192), "crop": None,
               "batch": 2, "depth_steps": 8, "joint_steps": 4, "raw": (1, 6), "flow": (2, 3),
               "tracking": (1, 6), "threads": 2, "depth_lr": None, "depth_halve_at": (),
-              "ema_decay": 0.0},
+              "ema_decay": 0.0, "obj_input": "crop"},
 }
 SEEDS = {"raw": 0, "flow": 1, "tracking": 2}
 SPLITS = {"raw": "raw", "flow": "flow2015", "tracking": "tracking"}
@@ -175,13 +178,17 @@ def save_untrained(path: Path, model) -> None:
 
 def run_inputs(cfg: dict, stage: str, steps: int, init: Path | None, device: str, flip: str,
                overrides: dict):
-    """A stage's ``TrainConfig`` and the record of everything that makes its run."""
+    """A stage's ``TrainConfig`` and the record of everything that makes its run (the depth
+    stage's ObjMotion-net is never trained, so its ``obj_input`` is the default whatever
+    ``--obj-input`` says, and one depth run serves both inputs)."""
     from kitti_prep.train import ModelConfig, TrainConfig
     from kitti_prep.train.loop import _jsonable
 
+    model = ModelConfig(cfg["encoder"], cfg["base_width"])
+    if stage != "depth":
+        model = ModelConfig(cfg["encoder"], cfg["base_width"], obj_input=cfg["obj_input"])
     tc = TrainConfig(stage=stage, steps=steps, batch=cfg["batch"], save_every=max(1, steps // 4),
-                     device=device, model=ModelConfig(cfg["encoder"], cfg["base_width"]),
-                     **overrides)
+                     device=device, model=model, **overrides)
     inputs = {"stage": stage, "steps": steps, "encoder": cfg["encoder"],
               "base_width": cfg["base_width"], "batch": cfg["batch"], "crop": cfg["crop"],
               "flip": flip, "overrides": overrides, "train_config": _jsonable(tc),
@@ -350,10 +357,18 @@ def main(argv=None) -> int:
     ap.add_argument("--ema-decay", type=float, metavar="D",
                     help="a moving average of the weights in every stage (train --ema-decay) "
                          "instead of the configuration's")
+    ap.add_argument("--obj-input", choices=("crop", "full"),
+                    help="ObjMotion-net's input in the joint stages (train --obj-input) "
+                         "instead of the configuration's; another input trains them in "
+                         "joint_INPUT, joint_no_gc_INPUT beside the configuration's, from the "
+                         "same depth stage")
     ap.add_argument("--depth-only", action="store_true",
                     help="stop after the depth stage's rows (for a schedule experiment)")
     args = ap.parse_args(argv)
     cfg = dict(CONFIGS[args.config])
+    suffix = ""
+    if args.obj_input is not None and args.obj_input != cfg["obj_input"]:
+        cfg["obj_input"], suffix = args.obj_input, f"_{args.obj_input}"
     if args.depth_lr is not None:
         cfg["depth_lr"] = args.depth_lr
     if args.depth_halve_at is not None:
@@ -387,12 +402,12 @@ def main(argv=None) -> int:
                                                                  args.device)}, indent=1))
         return 0
     t = time.time()
-    joint = run_stage(work, "joint", paths, cfg, "joint", cfg["joint_steps"], last_depth,
-                      args.keep, args.device, **every_stage(cfg))
+    joint = run_stage(work, "joint" + suffix, paths, cfg, "joint", cfg["joint_steps"],
+                      last_depth, args.keep, args.device, **every_stage(cfg))
     seconds["train_joint"] = round(time.time() - t, 1)
     t = time.time()
-    no_gc = run_stage(work, "joint_no_gc", paths, cfg, "joint", cfg["joint_steps"], last_depth,
-                      args.keep, args.device, lambda_gc=0.0, **every_stage(cfg))
+    no_gc = run_stage(work, "joint_no_gc" + suffix, paths, cfg, "joint", cfg["joint_steps"],
+                      last_depth, args.keep, args.device, lambda_gc=0.0, **every_stage(cfg))
     seconds["train_joint_no_gc"] = round(time.time() - t, 1)
 
     t = time.time()

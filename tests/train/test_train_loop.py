@@ -1,6 +1,7 @@
 """The training loop: checkpoints, bit-exact resume, the CSV log, --init, and its errors."""
 
 import csv
+from dataclasses import replace
 
 import pytest
 import torch
@@ -102,7 +103,7 @@ def test_load_checkpoint_errors(tmp_path):
         load_checkpoint(other)
     old = tmp_path / "v1.pt"
     torch.save({"format": "kitti-prep-checkpoint", "version": 1}, old)
-    with pytest.raises(CheckpointError, match=r"v1.pt has version 1, .* reads versions 2, 3"):
+    with pytest.raises(CheckpointError, match=r"v1.pt has version 1, .* reads versions 2, 3, 4"):
         load_checkpoint(old)
 
 
@@ -119,12 +120,44 @@ def test_train_init_from_weights_of_another_architecture_is_one_error(tmp_path):
     run = train(SceneDataset(n=1), tmp_path / "a", TrainConfig(stage="depth", steps=1, batch=1,
                                                                 model=TINY), quiet=True)
     state = load_checkpoint(run.checkpoint)
-    state["objmotion_net"]["convs.0.weight"] = torch.zeros(4, 9, 7, 7)  # 9 input channels
+    key = next(iter(state["depth_net"]))
+    state["depth_net"][key] = torch.zeros(1, 1, 1, 1)
     bad = save_checkpoint(tmp_path / "old.pt", {k: v for k, v in state.items()
                                                  if k not in ("format", "version")})
     with pytest.raises(CheckpointError, match=r"checkpoint .*old.pt: weights do not fit"):
         train(SceneDataset(n=1), tmp_path / "b", TrainConfig(stage="joint", steps=1, batch=1,
                                                               model=TINY), init=bad, quiet=True)
+
+
+def test_init_from_a_depth_stage_keeps_the_requested_objmotion_input(tmp_path):
+    depth = train(SceneDataset(n=1), tmp_path / "d", TrainConfig(stage="depth", steps=1, batch=1,
+                                                                  model=TINY), quiet=True)
+    full = replace(TINY, obj_input="full")
+    joint = train(SceneDataset(n=1), tmp_path / "j", TrainConfig(stage="joint", steps=1, batch=1,
+                                                                  model=full),
+                  init=depth.checkpoint, quiet=True)
+    ckpt = load_checkpoint(joint.checkpoint)
+    assert ckpt["model"]["obj_input"] == "full"
+    assert ckpt["objmotion_net"]["convs.0.weight"].shape[1] == 9 + 12
+    # a joint checkpoint's ObjMotion-net was trained: its architecture replaces the request
+    again = train(SceneDataset(n=1), tmp_path / "k", TrainConfig(stage="joint", steps=1, batch=1,
+                                                                  model=TINY),
+                  init=joint.checkpoint, quiet=True)
+    assert load_checkpoint(again.checkpoint)["model"]["obj_input"] == "full"
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_checkpoints_before_version_4_have_the_whole_image_objmotion_input(tmp_path, version):
+    old = tmp_path / "old.pt"
+    torch.save({"format": "kitti-prep-checkpoint", "version": version,
+                "model": {"encoder": "resnet18"}}, old)
+    assert load_checkpoint(old)["model"]["obj_input"] == "full"
+    assert ModelConfig(**load_checkpoint(old)["model"]).obj_input == "full"
+
+
+def test_model_config_rejects_an_unknown_objmotion_input():
+    with pytest.raises(ConfigError, match="unknown obj_input 'box'; valid: crop, full"):
+        replace(TINY, obj_input="box").build()
 
 
 def test_checkpoint_history_keeps_every_saved_step(tmp_path):

@@ -82,30 +82,37 @@ def test_depth_net_normalises_only_in_the_encoder():
         assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in part.modules())
 
 
-def test_objmotion_net_starts_static_and_scales_translation_and_rotation_apart():
-    net = ObjMotionNet(width=4)
+@pytest.mark.parametrize("mode, channels", [("crop", 11), ("full", 9)])
+def test_objmotion_net_starts_static_and_scales_translation_and_rotation_apart(mode, channels):
+    net = ObjMotionNet(width=4, input_mode=mode)
     ego = torch.rand(3, 2, 6)
     with torch.no_grad():
-        out = net(torch.rand(3, 9, 64, 96), ego)
+        out = net(torch.rand(3, channels, 64, 96), ego)
     assert out.shape == (3, 2, 6)
     assert float(out.abs().max()) == 0.0  # zero prediction layer: every object static at start
     assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules())
     with torch.no_grad():
         net.pred.bias.fill_(1.0)
-        out = net(torch.rand(1, 9, 64, 96), ego[:1])
+        out = net(torch.rand(1, channels, 64, 96), ego[:1])
     assert torch.allclose(out[0, :, :3], torch.ones(2, 3))  # metres
     assert torch.allclose(out[0, :, 3:], torch.full((2, 3), 0.01))  # radians
-    with pytest.raises(ShapeError, match=r"\(N, 9, H, W\)"):
+    with pytest.raises(ShapeError, match=rf"'{mode}' input\) expects \(N, {channels}, H, W\)"):
         net(torch.rand(1, 3, 64, 96), ego[:1])
     with pytest.raises(ShapeError, match=r"ego-motion vectors \(N, 2, 6\)"):
-        net(torch.rand(1, 9, 64, 96), ego)
+        net(torch.rand(1, channels, 64, 96), ego)
 
 
-def test_objmotion_net_sees_the_ego_motion():
+def test_objmotion_net_rejects_an_unknown_input_mode():
+    with pytest.raises(ValueError, match="input_mode must be one of crop, full, got 'box'"):
+        ObjMotionNet(input_mode="box")
+
+
+@pytest.mark.parametrize("mode, channels", [("crop", 11), ("full", 9)])
+def test_objmotion_net_sees_the_ego_motion(mode, channels):
     torch.manual_seed(0)
-    net = ObjMotionNet(width=4)
+    net = ObjMotionNet(width=4, input_mode=mode)
     torch.nn.init.normal_(net.pred.weight)
-    x = torch.rand(1, 9, 64, 96)
+    x = torch.rand(1, channels, 64, 96)
     with torch.no_grad():
         a = net(x, torch.zeros(1, 2, 6))
         b = net(x, torch.full((1, 2, 6), 0.5))
@@ -168,3 +175,29 @@ def test_depth_net_residual_starts_as_the_upsampled_coarsest_scale():
 def test_depth_net_rejects_unknown_coarse_to_fine():
     with pytest.raises(ConfigError, match="unknown coarse_to_fine 'sideways'"):
         DepthNet(coarse_to_fine="sideways")
+
+
+def test_objmotion_net_starts_with_he_weights_and_zero_biases():
+    torch.manual_seed(0)
+    net = ObjMotionNet()
+    for conv in (m for m in net.convs if isinstance(m, torch.nn.Conv2d)):
+        fan_in = conv.weight[0].numel()
+        assert float(conv.weight.detach().std()) == pytest.approx((2 / fan_in) ** 0.5, rel=0.1)
+        assert float(conv.bias.abs().max()) == 0.0
+
+
+def test_untrained_objmotion_net_tells_instances_apart():
+    """Pooled features of different crops differ by a good part of their size (with torch's
+    default initialisation the biases dominate and they differ by under 1 %)."""
+    torch.manual_seed(0)
+    net = ObjMotionNet()
+    x = torch.rand(16, 11, 64, 128) * (torch.rand(16, 1, 1, 1) > 0.3)
+    ego = torch.rand(1, 12, 1, 1).expand(16, 12, 64, 128)
+    with torch.no_grad():
+        f = net.convs(torch.cat([x, ego], 1)).mean(dim=(2, 3))  # (16, C)
+        for m in net.convs:
+            if isinstance(m, torch.nn.Conv2d):
+                m.reset_parameters()  # torch's default
+        g = net.convs(torch.cat([x, ego], 1)).mean(dim=(2, 3))
+    assert float(f.std(0).mean() / f.abs().mean()) > 0.2
+    assert float(g.std(0).mean() / g.abs().mean()) < 0.05

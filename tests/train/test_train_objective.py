@@ -5,7 +5,8 @@ import torch
 
 from kitti_prep.errors import ConfigError
 from kitti_prep.train.loop import ModelConfig, TrainConfig, train
-from kitti_prep.train.objective import forward_losses, select_instances, stage_weights
+from kitti_prep.train.objective import (CROP_MARGIN, CROP_MIN_PX, forward_losses, instance_boxes,
+                                        instance_crops, select_instances, stage_weights)
 from .train_scene import SceneDataset, make_batch
 
 TINY = ModelConfig("resnet18", base_width=8, obj_width=4)
@@ -114,7 +115,7 @@ def test_forward_losses_rejects_missing_objmotion_net(batch):
 
 
 def test_train_overfits_one_sample(tmp_path):
-    cfg = TrainConfig(stage="joint", steps=24, batch=1, lr_depth=3e-3, lr_objmotion=3e-3,
+    cfg = TrainConfig(stage="joint", steps=24, batch=1, lr_depth=3e-3, lr_objmotion=1e-3,
                       model=TINY)
     result = train(SceneDataset(n=1), tmp_path / "run", cfg, quiet=True)
     import csv
@@ -162,3 +163,42 @@ def test_depth_stage_trains_on_the_drawn_frame_of_each_sample(batch):
     assert torch.allclose(ea["depth_t"], eb["depth_t"])
     c, _ = forward_losses(batch, depth_net, None, "depth", w)
     assert c["total"].item() != pytest.approx(a["total"].item(), rel=1e-4)
+
+
+def test_instance_boxes_cover_every_frame_with_a_margin():
+    masks = torch.zeros(3, 3, 20, 40, dtype=torch.bool)
+    masks[0, 0, 4:8, 10:20] = True  # rows 4..7, columns 10..19
+    masks[0, 2, 6:12, 16:30] = True  # the union spans rows 4..11, columns 10..29
+    masks[1, 1, 5, 7] = True  # one pixel: the smallest box
+    box = instance_boxes(masks)
+    m = 0.5 + CROP_MARGIN
+    assert torch.allclose(box[0], torch.tensor([20 - 20 * m, 8 - 8 * m, 20 + 20 * m, 8 + 8 * m]))
+    half = CROP_MIN_PX / 2
+    assert torch.allclose(box[1], torch.tensor([7.5 - half, 5.5 - half, 7.5 + half, 5.5 + half]))
+    assert box[2].tolist() == [0.0, 0.0, 40.0, 20.0]  # no pixel: the whole image
+
+
+def test_instance_crops_resample_the_box_and_give_each_pixel_its_ray():
+    h, w = 24, 48
+    labels = torch.zeros(1, 3, h, w, dtype=torch.long)
+    labels[0, :, 6:18, 8:32] = 1  # a 12 x 24 box; with the margin 14.4 x 28.8
+    v, u = torch.meshgrid(torch.arange(h, dtype=torch.float32),
+                          torch.arange(w, dtype=torch.float32), indexing="ij")
+    left = torch.stack([u, v, u + v]).expand(1, 3, 3, h, w).clone()  # channels: u, v, u + v
+    K = torch.tensor([[[30.0, 0, 20.0], [0, 25.0, 11.0], [0, 0, 1]]])
+    size = (12, 24)
+    x = instance_crops(left, labels, K, torch.tensor([0]), torch.tensor([1]), size=size)
+    assert x.shape == (1, 11, *size)
+    x0, y0, x1, y1 = instance_boxes(labels == 1).squeeze(0).tolist()
+    uc = x0 + (torch.arange(size[1]) + 0.5) * (x1 - x0) / size[1] - 0.5  # crop pixel centres
+    vc = y0 + (torch.arange(size[0]) + 0.5) * (y1 - y0) / size[0] - 0.5
+    assert torch.allclose(x[0, 9], ((uc - 20.0) / 30.0).expand(*size), atol=1e-6)
+    assert torch.allclose(x[0, 10], ((vc - 11.0) / 25.0)[:, None].expand(*size), atol=1e-6)
+    inside = (uc >= 8) & (uc <= 31)  # bilinear samples between mask pixels only
+    rows = (vc >= 6) & (vc <= 17)
+    for f in range(3):
+        assert torch.allclose(x[0, 3 * f][rows][:, inside], uc[inside].expand(int(rows.sum()), -1),
+                              atol=1e-4)
+        assert torch.allclose(x[0, 3 * f + 1][rows][:, inside],
+                              vc[rows][:, None].expand(-1, int(inside.sum())), atol=1e-4)
+    assert float(x[0, :9, :, 0].abs().max()) == 0.0  # the margin is outside the mask

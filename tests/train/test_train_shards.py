@@ -166,6 +166,20 @@ def test_cli_train_gc_centre_reaches_the_run(shards, trained, tmp_path):
         assert float(next(csv.DictReader(fh))["L_gc"]) >= 0.0
 
 
+def test_cli_train_obj_input_reaches_the_checkpoint_and_predict(shards, trained, tmp_path):
+    assert _train(shards, tmp_path / "r", "joint", 1, "--obj-input", "full", "--init",
+                  str(trained / "depth" / "checkpoint.pt")) == 0
+    ckpt = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)
+    assert ckpt["model"]["obj_input"] == "full"
+    assert torch.load(trained / "joint" / "checkpoint.pt",
+                      weights_only=True)["model"]["obj_input"] == "crop"
+    out = tmp_path / "preds.h5"
+    assert main(["predict", "--checkpoint", str(tmp_path / "r" / "checkpoint.pt"),
+                 "--shards", str(shards), "--out", str(out), "-q"]) == 0
+    with h5py.File(out, "r") as f:
+        assert (f["instance_class"][:] > 0).any()
+
+
 def test_cli_train_errors_are_one_line(shards, tmp_path, capsys):
     code = main(["train", "--shards", str(shards), "--stage", "depth", "--steps", "1",
                  "--out", str(tmp_path / "r"), "-q"])
