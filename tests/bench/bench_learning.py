@@ -31,6 +31,11 @@ The chain, all on synthetic KITTI with exact ground truth (:mod:`kitti_prep.synt
 5. the row ``ego-motion only`` takes the joint stage's depth and replaces every instance motion
    by the ego-motion (what a method without ObjMotion-net would predict).
 
+``--obj-input full`` trains the joint stages with the paper's whole-image ObjMotion-net input
+(``joint_full``, ``joint_no_gc_full``) from the same depth stage (reused with ``--keep``);
+``tests/bench/bench_objmotion_oracle.py`` trains ObjMotion-net on this benchmark's data with
+the exact depth in place of Depth-net's.
+
 A schedule experiment: ``--depth-lr 1e-3 --depth-halve-at 0.6 0.8 --depth-only`` (in its own
 ``--work``, or ``--keep`` retrains the main run's depth stage with it); ``--ema-decay 0`` gives
 the last step's weights instead of the average.

@@ -19,7 +19,8 @@ ones, beside ``ego_*``, the same boxes moved by the ego-motion alone.
 
 ``features`` describes what ObjMotion-net's layers make of its input on the first
 ``--feature-samples`` training triplets, untrained (seeded as the run starts) and after the
-run: the pooled output of its convolutions per instance, ``mean_abs`` (their mean magnitude),
+run (and ``torch_default_init``: the untrained net with torch's default initialisation
+of its convolutions instead of its own): the pooled output of its convolutions per instance, ``mean_abs`` (their mean magnitude),
 ``spread`` (the standard deviation across instances over ``mean_abs``, averaged over channels:
 near 0, every instance looks the same to the prediction layer) and ``zero`` (the share of
 pooled features that are exactly 0, i.e. ReLUs dead for every pixel); ``mask_share_median``
@@ -106,6 +107,22 @@ def install_oracle() -> None:
     objective.run_depth_net = exact_depth_pass
 
 
+def use_torch_default_init() -> None:
+    """Make every new ObjMotion-net start with torch's default initialisation of its
+    convolutions (``--torch-init``), in place of its own He-normal weights and zero biases."""
+    from kitti_prep.train import objmotion_net
+
+    own = objmotion_net.ObjMotionNet.__init__
+
+    def init(self, *args, **kwargs):
+        own(self, *args, **kwargs)
+        for conv in self.convs:
+            if hasattr(conv, "reset_parameters"):
+                conv.reset_parameters()
+
+    objmotion_net.ObjMotionNet.__init__ = init
+
+
 def features(obj_net, data, samples: int) -> dict:
     """Statistics of ``obj_net``'s pooled convolution features over the instances of the
     first ``samples`` triplets of ``data`` (module docstring)."""
@@ -166,6 +183,9 @@ def main(argv=None) -> int:
     ap.add_argument("--save-every", type=int, default=100)
     ap.add_argument("--ema-decay", type=float, default=0.0,
                     help="train --ema-decay (default 0: the last step's weights)")
+    ap.add_argument("--torch-init", action="store_true",
+                    help="ObjMotion-net with torch's default initialisation of its "
+                         "convolutions (runs in DIR/oracle_<input>_torch_init)")
     ap.add_argument("--feature-samples", type=int, default=40)
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args(argv)
@@ -181,19 +201,26 @@ def main(argv=None) -> int:
     work = Path(args.work)
     paths = make_data(work, cfg, keep=True)
     install_oracle()
+    if args.torch_init:
+        use_torch_default_init()
     data = ExactDepth(TripletDataset(paths["raw_shards"], flip="none", crop=cfg["crop"], seed=0),
                       paths["raw_root"] / "synth_gt" / "raw")
     out = {"checkpoint": str(args.checkpoint), "steps": args.steps, "ema_decay": args.ema_decay,
-           "runs": {}}
+           "torch_init": args.torch_init, "runs": {}}
     for mode in args.obj_input:
         t = time.time()
-        run = work / f"oracle_{mode}"
+        run = work / (f"oracle_{mode}" + ("_torch_init" if args.torch_init else ""))
         shutil.rmtree(run, ignore_errors=True)
         model = ModelConfig(cfg["encoder"], cfg["base_width"], obj_input=mode)
         tc = TrainConfig(stage="objmotion", steps=args.steps, batch=cfg["batch"],
                          save_every=args.save_every, ema_decay=args.ema_decay, model=model)
         torch.manual_seed(tc.seed)  # the run's fresh ObjMotion-net
-        untrained = features(model.build()[1], data, args.feature_samples)
+        fresh = model.build()[1]
+        untrained = features(fresh, data, args.feature_samples)
+        for conv in fresh.convs:
+            if isinstance(conv, torch.nn.Conv2d):
+                conv.reset_parameters()  # torch's default initialisation
+        torch_default = features(fresh, data, args.feature_samples)
         train(data, run, tc, init=args.checkpoint, quiet=True)
         trained = time.time() - t
         steps = sorted(int(p.stem.split("-")[1]) for p in run.glob("checkpoint-*.pt"))
@@ -202,7 +229,8 @@ def main(argv=None) -> int:
                         args.feature_samples)
         out["runs"][mode] = {"seconds_train": round(trained, 1),
                              "seconds_total": round(time.time() - t, 1), "boxes": rows,
-                             "features": {"untrained": untrained, f"step {steps[-1]}": last}}
+                             "features": {"untrained": untrained, f"step {steps[-1]}": last,
+                                          "torch_default_init": torch_default}}
     print(json.dumps(out, indent=1))
     return 0
 

@@ -183,7 +183,7 @@ def test_objmotion_net_starts_with_he_weights_and_zero_biases():
     for conv in (m for m in net.convs if isinstance(m, torch.nn.Conv2d)):
         fan_in = conv.weight[0].numel()
         assert float(conv.weight.detach().std()) == pytest.approx((2 / fan_in) ** 0.5, rel=0.1)
-        assert float(conv.bias.abs().max()) == 0.0
+        assert float(conv.bias.detach().abs().max()) == 0.0
 
 
 def test_untrained_objmotion_net_tells_instances_apart():
