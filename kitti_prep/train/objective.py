@@ -177,9 +177,19 @@ def masked_triplets(left: torch.Tensor, labels: torch.Tensor, batch_index: torch
     Returns:
         (N, 9, H, W) masked triplets.
     """
-    masks = (labels[batch_index] == instance_id.view(-1, 1, 1, 1)).to(left.dtype)  # (N, 3, H, W)
-    x = left[batch_index] * masks[:, :, None]
-    return x.flatten(1, 2)
+    return _apply_masks(left[batch_index], instance_masks(labels, batch_index, instance_id))
+
+
+def instance_masks(labels: torch.Tensor, batch_index: torch.Tensor,
+                   instance_id: torch.Tensor) -> torch.Tensor:
+    """(N, 3, H, W) bool: each instance's mask in each frame of its sample (arguments as
+    :func:`masked_triplets`)."""
+    return labels[batch_index] == instance_id.view(-1, 1, 1, 1)
+
+
+def _apply_masks(frames: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
+    """(N, 3, 3, H, W) frames times (N, 3, H, W) masks -> (N, 9, H, W)."""
+    return (frames * masks[:, :, None].to(frames.dtype)).flatten(1, 2)
 
 
 CROP_MARGIN = 0.1  # of the box's size on each side: the object's outline stays inside the crop
@@ -232,9 +242,9 @@ def instance_crops(left: torch.Tensor, labels: torch.Tensor, K: torch.Tensor,
         (N, 11, h, w): 9 channels of masked RGB (frames t-1, t, t+1; bilinear, zero outside
         the image), then ``(u - cx) / fx`` and ``(v - cy) / fy`` at each crop pixel's centre.
     """
-    masks = labels[batch_index] == instance_id.view(-1, 1, 1, 1)  # (N, 3, H, W)
+    masks = instance_masks(labels, batch_index, instance_id)  # (N, 3, H, W)
     h, w = labels.shape[-2:]
-    x = masked_triplets(left, labels, batch_index, instance_id)
+    x = _apply_masks(left[batch_index], masks)
     box = instance_boxes(masks)  # (N, 4) pixel edges
     ch, cw = size
     tj = (torch.arange(cw, device=x.device, dtype=x.dtype) + 0.5) / cw  # (cw,) in (0, 1)
