@@ -3,13 +3,14 @@
 A checkpoint is a ``torch.save`` dict loadable with ``weights_only=True``::
 
     format          "kitti-prep-checkpoint"
-    version         4 (3 and 2 are read too: their ObjMotion-net saw the whole masked image,
+    version         5 (4, 3 and 2 are read too: their Depth-net predicted the left map only,
+                    ``disparity_maps=1``; 3 and 2's ObjMotion-net saw the whole masked image,
                     ``obj_input="full"``; version 2's Depth-net had independent scale heads,
                     ``coarse_to_fine="none"``; version 1 predicted inverse depth and is refused)
     step            int, steps done
     stage           "depth" | "joint" | "objmotion"
     model           dict: encoder, base_width, obj_width, max_disparity, init_disparity,
-                    coarse_to_fine, obj_input
+                    coarse_to_fine, obj_input, disparity_maps
     train           dict: the TrainConfig of the run (JSON-able values)
     depth_net       state dict
     objmotion_net   state dict
@@ -30,8 +31,8 @@ import torch
 from kitti_prep.errors import CheckpointError
 
 FORMAT = "kitti-prep-checkpoint"
-VERSION = 4
-READABLE = (2, 3, 4)
+VERSION = 5
+READABLE = (2, 3, 4, 5)
 
 
 def save_checkpoint(path: str | os.PathLike, payload: dict) -> Path:
@@ -73,6 +74,8 @@ def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict:
             data["model"].setdefault("coarse_to_fine", "none")
         if data["version"] <= 3:
             data["model"].setdefault("obj_input", "full")
+        if data["version"] <= 4:
+            data["model"].setdefault("disparity_maps", 1)
     return data
 
 

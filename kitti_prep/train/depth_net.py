@@ -26,6 +26,11 @@ flat (D1-all 93 %) until step ~1350 with ``"none"`` and fell from the first hund
 ``"residual"``. monodepth and GeoNet pass the coarse disparity forward as an extra decoder
 input (``"concat"``); on the same data that stayed on the plateau as ``"none"`` did (its
 weights on the extra channel start random, so they carry no coarse-to-fine prior).
+
+Two maps (``disparity_maps=2``, monodepth's choice): from the left image alone the net predicts
+the left *and* the right image's disparity, so that the stereo loss can reconstruct both views
+and tie them with a left-right consistency term (:func:`kitti_prep.train.objective.stereo_terms`).
+Predictions use the left map; the right one exists for the loss.
 """
 
 from __future__ import annotations
@@ -83,10 +88,13 @@ class DepthNet(nn.Module):
         coarse_to_fine: ``"residual"`` (finer logits correct the upsampled coarser logit),
             ``"concat"`` (the upsampled coarser disparity is an extra decoder input, as in
             monodepth and GeoNet) or ``"none"`` (independent heads); module docstring.
+        disparity_maps: 1 (the left image's disparity) or 2 (left and right, monodepth's; the
+            right map's head starts as the left one's).
 
     Input to :meth:`forward`: images (B, 3, H, W) float in [0, 1] (RGB); H and W multiples of
     32, at least 64.
-    Output: list of four disparity maps, scale s of shape (B, 1, H / 2**s, W / 2**s), values in
+    Output: list of four disparity maps, scale s of shape (B, disparity_maps, H / 2**s,
+    W / 2**s) (channel 0 the left image's, channel 1 the right image's), values in
     ``(0, max_disparity)``, fractions of the full image width.
 
     Raises:
@@ -95,8 +103,11 @@ class DepthNet(nn.Module):
 
     def __init__(self, encoder: str = "resnet18", base_width: int = 64,
                  max_disparity: float = MAX_DISPARITY, init_disparity: float = 0.03,
-                 coarse_to_fine: str = "residual"):
+                 coarse_to_fine: str = "residual", disparity_maps: int = 1):
         super().__init__()
+        if disparity_maps not in (1, 2):
+            raise ConfigError(f"disparity_maps must be 1 or 2, got {disparity_maps}")
+        self.disparity_maps = disparity_maps
         if coarse_to_fine not in COARSE_TO_FINE:
             raise ConfigError(f"unknown coarse_to_fine {coarse_to_fine!r}; valid: "
                               f"{', '.join(COARSE_TO_FINE)}")
@@ -116,10 +127,11 @@ class DepthNet(nn.Module):
             c_in = enc[-1] if i == 4 else dec[i + 1]
             self.up0.append(_conv_elu(c_in, dec[i]))
             c_skip = enc[i - 1] if i > 0 else 0
-            c_disp = 1 if (coarse_to_fine == "concat" and i < 3) else 0
+            c_disp = disparity_maps if (coarse_to_fine == "concat" and i < 3) else 0
             self.up1.append(_conv_elu(dec[i] + c_skip + c_disp, dec[i]))
         self.heads = nn.ModuleList(
-            nn.Sequential(nn.ReflectionPad2d(1), nn.Conv2d(dec[s], 1, 3)) for s in SCALES)
+            nn.Sequential(nn.ReflectionPad2d(1), nn.Conv2d(dec[s], disparity_maps, 3))
+            for s in SCALES)
         p = init_disparity / max_disparity
         for s, head in enumerate(self.heads):
             if coarse_to_fine != "residual":
@@ -130,6 +142,9 @@ class DepthNet(nn.Module):
             with torch.no_grad():
                 head[1].weight.mul_(0.1)
             nn.init.constant_(head[1].bias, math.log(p / (1.0 - p)) if s == SCALES[-1] else 0.0)
+        with torch.no_grad():  # the right map starts as the left one
+            for head in self.heads:
+                head[1].weight[1:] = head[1].weight[:1]
 
     def forward(self, images: torch.Tensor) -> list[torch.Tensor]:
         if images.ndim != 4 or images.shape[1] != 3:

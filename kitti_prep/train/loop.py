@@ -55,6 +55,8 @@ class ModelConfig:
             ``"concat"`` or ``"none"``; :mod:`kitti_prep.train.depth_net`).
         obj_input: ObjMotion-net's image input, ``"crop"`` (the instance's box, default) or
             ``"full"`` (the paper's whole masked image; :mod:`kitti_prep.train.objmotion_net`).
+        disparity_maps: Depth-net's maps per image, 2 (left and right, monodepth's: the stereo
+            loss reconstructs both views and ``L_lr`` ties them; default) or 1 (left only).
     """
 
     encoder: str = "resnet50"
@@ -64,13 +66,14 @@ class ModelConfig:
     init_disparity: float = 0.03
     coarse_to_fine: str = "residual"
     obj_input: str = "crop"
+    disparity_maps: int = 2
 
     def build(self) -> tuple[DepthNet, ObjMotionNet]:
         """Fresh networks of this architecture (random weights)."""
         if self.encoder not in ENCODERS:
             raise ConfigError(f"unknown encoder {self.encoder!r}; valid: {', '.join(ENCODERS)}")
         depth = DepthNet(self.encoder, self.base_width, self.max_disparity, self.init_disparity,
-                         self.coarse_to_fine)
+                         self.coarse_to_fine, self.disparity_maps)
         if self.obj_input not in INPUT_MODES:
             raise ConfigError(f"unknown obj_input {self.obj_input!r}; valid: "
                               f"{', '.join(INPUT_MODES)}")

@@ -8,7 +8,11 @@ tensor that is differentiable with respect to its predicted inputs.
 - ``L_p``: ``pe`` of frame t against each source synthesised by :mod:`kitti_prep.train.warp`,
   averaged over the valid static pixels and over the valid dynamic (instance) pixels separately,
   the two means summed (the dynamic mean is 0 when a batch has no instance pixel).
-- ``L_lrp``: ``pe`` of the left image against the right image warped with the left disparity.
+- ``L_lrp``: ``pe`` of the left image against the right image warped with the left disparity;
+  with a right disparity map too (monodepth), plus ``pe`` of the right image against the left
+  warped with it (:func:`right_left_loss`).
+- ``L_lr``: monodepth's left-right disparity consistency, ``mean |d_l - d_r(u - D_l)| +
+  mean |d_r - d_l(u + D_r)|`` (:func:`lr_consistency_loss`).
 - ``L_disp``: edge-aware smoothness of the disparity as monodepth defines it, ``mean |dx d|
   exp(-|dx I|) + mean |dy d| exp(-|dy I|)`` on the width-normalised disparity ``d`` itself (not
   divided by its mean: the weight ``lambda_disp`` is tuned for these units), with the image
@@ -148,13 +152,66 @@ def left_right_loss(left: torch.Tensor, right: torch.Tensor, disparity: torch.Te
     return per_image_mean(photometric_error(left, synth, alpha), erode_valid(valid))
 
 
-def smoothness_loss(disparity: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
+def right_left_loss(left: torch.Tensor, right: torch.Tensor, disparity_right: torch.Tensor,
+                    use: torch.Tensor, alpha: float = ALPHA) -> torch.Tensor:
+    """The right view's half of monodepth's stereo loss: the right image against the left image
+    warped with the right disparity.
+
+    A right pixel ``(u, v)`` with disparity ``D_r`` sees the point that the left image shows at
+    ``(u + D_r, v)``. Each direction constrains a different side of an object: a near, uniform
+    surface at the right border of the left image can take any too-small left disparity at no
+    cost (its samples stay on the surface), while in the right view a too-small disparity
+    samples the background beside it.
+
+    Args:
+        left, right: (B, 3, H, W) rectified stereo images.
+        disparity_right: (B, 1, H, W) signed right disparity in pixels of this resolution
+            (positive: the right camera to the right, as in an unflipped or swapped sample).
+        use: (B,) bool, the images whose right map is meaningful (a mirrored sample has its
+            second camera on the left and no right view; those count 0).
+        alpha: SSIM weight.
+
+    Returns:
+        Scalar: per-image mean error over the used images' pixels whose match lies in view,
+        averaged over all B images.
+    """
+    synth, valid = warp_stereo(left, -disparity_right)
+    ok = erode_valid(valid) & use.view(-1, 1, 1, 1)
+    return per_image_mean(photometric_error(right, synth, alpha), ok)
+
+
+def lr_consistency_loss(disp_left: torch.Tensor, disp_right: torch.Tensor,
+                        px_left: torch.Tensor, px_right: torch.Tensor,
+                        use: torch.Tensor) -> torch.Tensor:
+    """monodepth's left-right consistency: each map against the other sampled at its matches.
+
+    Args:
+        disp_left, disp_right: (B, 1, H, W) left and right disparity, fractions of the image
+            width (the loss is in these units, as monodepth's).
+        px_left, px_right: (B, 1, H, W) the same maps as signed pixels of this resolution.
+        use: (B,) bool, images with a right view (:func:`right_left_loss`).
+
+    Returns:
+        Scalar: ``mean |d_l - d_r(u - D_l)| + mean |d_r - d_l(u + D_r)|`` over in-view
+        matches, per image, averaged over the B images; 0 when the maps agree.
+    """
+    use = use.view(-1, 1, 1, 1)
+    r_at_l, ok_l = warp_stereo(disp_right, px_left)
+    l_at_r, ok_r = warp_stereo(disp_left, -px_right)
+    return (per_image_mean((disp_left - r_at_l).abs(), ok_l & use)
+            + per_image_mean((disp_right - l_at_r).abs(), ok_r & use))
+
+
+def smoothness_loss(disparity: torch.Tensor, image: torch.Tensor,
+                    use: torch.Tensor | None = None) -> torch.Tensor:
     """``L_disp``: edge-aware smoothness of a disparity map (monodepth's definition).
 
     Args:
         disparity: (B, 1, H, W) disparity as a fraction of the image width (the loss scales
             with it: twice the disparity, twice the loss).
         image: (B, 3, H, W) the image at the same resolution, in [0, 1].
+        use: optional (B,) bool: images that count (the others count 0 in the mean over the B
+            images, as in :func:`right_left_loss`).
 
     Returns:
         Scalar, 0 for a constant disparity.
@@ -164,7 +221,10 @@ def smoothness_loss(disparity: torch.Tensor, image: torch.Tensor) -> torch.Tenso
     dy = (d[..., 1:, :] - d[..., :-1, :]).abs()
     ix = (image[..., :, 1:] - image[..., :, :-1]).abs().mean(1, keepdim=True)
     iy = (image[..., 1:, :] - image[..., :-1, :]).abs().mean(1, keepdim=True)
-    return (dx * torch.exp(-ix)).mean() + (dy * torch.exp(-iy)).mean()
+    per_image = (dx * torch.exp(-ix)).mean((1, 2, 3)) + (dy * torch.exp(-iy)).mean((1, 2, 3))
+    if use is not None:
+        per_image = per_image * use.to(per_image.dtype)
+    return per_image.mean()
 
 
 def instance_mean_points(depth: torch.Tensor, K: torch.Tensor, labels: torch.Tensor,

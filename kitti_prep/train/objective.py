@@ -47,7 +47,9 @@ from kitti_prep.train.losses import (
     instance_mean_points,
     instance_median_points,
     left_right_loss,
+    lr_consistency_loss,
     photometric_loss,
+    right_left_loss,
     smoothness_loss,
 )
 from kitti_prep.train.objmotion_net import (
@@ -61,7 +63,7 @@ from kitti_prep.train.warp import pixel_transforms, warp
 
 STAGES = ("depth", "joint", "objmotion")
 """The training stages (``TrainConfig.stage``), not the build pipeline's processing stages."""
-LOSS_TERMS = ("total", "L_p", "L_p_static", "L_p_dynamic", "L_lrp", "L_disp", "L_gc")
+LOSS_TERMS = ("total", "L_p", "L_p_static", "L_p_dynamic", "L_lrp", "L_disp", "L_lr", "L_gc")
 SCALE_MODES = ("pyramid", "upsample")
 _CENTRE_FUNCTIONS = {"mean": instance_mean_points, "median": instance_median_points}
 GC_CENTRES = tuple(_CENTRE_FUNCTIONS)
@@ -75,6 +77,10 @@ class LossWeights:
 
     Attributes:
         lambda_p, lambda_lrp, lambda_disp, lambda_gc: weights of the four losses.
+        lambda_lr: weight of monodepth's left-right consistency ``L_lr`` (1, monodepth's
+            ``alpha_lr``); it applies when Depth-net predicts the right map too
+            (``ModelConfig.disparity_maps = 2``), which also adds the right view to ``L_lrp``
+            and its smoothness to ``L_disp``.
         alpha: SSIM weight inside the photometric error (0.85).
         use_vo_ok: drop static pixels of directions with untrusted ego-motion from ``L_p``.
         max_instances_per_batch: most instances fed to ObjMotion-net per step (the rest are
@@ -96,6 +102,7 @@ class LossWeights:
     lambda_lrp: float = 1.0
     lambda_disp: float = 25.0
     lambda_gc: float = 1.0
+    lambda_lr: float = 1.0
     alpha: float = 0.85
     use_vo_ok: bool = True
     max_instances_per_batch: int = 32
@@ -136,7 +143,7 @@ def stage_weights(stage: str, lambda_disp: float | None = None,
         raise ConfigError(f"unknown gc_centre {gc_centre!r}; valid: {', '.join(GC_CENTRES)}")
     w = LossWeights(gc_centre=gc_centre)
     if stage == "objmotion":
-        w.lambda_lrp = w.lambda_disp = 0.0
+        w.lambda_lrp = w.lambda_disp = w.lambda_lr = 0.0
     if stage == "depth":
         w.lambda_p = w.lambda_gc = 0.0
         w.lambda_disp = PRETRAIN_LAMBDA_DISP
@@ -307,12 +314,19 @@ class DepthPass:
             the baseline is negative, i.e. after a mirror flip): (F*B, 1, H/2**s, W/2**s) in
             ``"pyramid"`` mode, upsampled to (F*B, 1, H, W) in ``"upsample"`` mode.
         depth: per scale, depth in metres, same sizes as ``disp_px``.
+        disp_right, disp_right_px: the right image's maps as ``disp`` and ``disp_px`` (a
+            Depth-net with ``disparity_maps=2``), else None.
+        px_per_unit: (F*B, 1, 1, 1) signed pixels of the full-size map per unit of
+            width-normalised disparity (``sign * width``; divide by ``2**s`` at scale s).
     """
 
     frames: list[int]
     disp: list[torch.Tensor]
     disp_px: list[torch.Tensor]
     depth: list[torch.Tensor]
+    disp_right: list[torch.Tensor] | None = None
+    disp_right_px: list[torch.Tensor] | None = None
+    px_per_unit: torch.Tensor | None = None
 
     def of_frame(self, frame: int, scale: int = 0) -> torch.Tensor:
         """(B, 1, H, W) depth of one triplet frame at one scale."""
@@ -342,17 +356,27 @@ def run_depth_net(depth_net: DepthNet, images: torch.Tensor, K: torch.Tensor,
     b, _, _, h, w = images.shape
     net_in = images[:, frames].transpose(0, 1).reshape(-1, 3, h, w)
     with torch.set_grad_enabled(not frozen and torch.is_grad_enabled()):
-        disp = depth_net(net_in)
+        maps = depth_net(net_in)
     nf = len(frames)
     fx, base, wid = K[:, 0, 0].repeat(nf), baseline.repeat(nf), width.repeat(nf)
     sign = torch.where(base < 0, -1.0, 1.0).to(images.dtype).view(-1, 1, 1, 1)
-    disp_px, depth = [], []
-    for s, d in zip(SCALES, disp):
+    per_unit = sign * wid.view(-1, 1, 1, 1).to(images.dtype)
+
+    def in_pixels(d: torch.Tensor, s: int) -> torch.Tensor:
         if scale_mode == "upsample":
             d, s = F.interpolate(d, size=(h, w), mode="bilinear", align_corners=False), 0
-        disp_px.append(sign * d * wid.view(-1, 1, 1, 1) / 2**s)
-        depth.append(disparity_to_depth(d, fx, base, wid))
-    return DepthPass(frames, disp, disp_px, depth)
+        return d * per_unit / 2**s
+
+    disp = [m[:, :1] for m in maps]
+    disp_px = [in_pixels(d, s) for s, d in zip(SCALES, disp)]
+    depth = [disparity_to_depth(F.interpolate(d, size=(h, w), mode="bilinear", align_corners=False)
+                                if scale_mode == "upsample" else d, fx, base, wid)
+             for d in disp]
+    right = right_px = None
+    if maps[0].shape[1] == 2:
+        right = [m[:, 1:] for m in maps]
+        right_px = [in_pixels(d, s) for s, d in zip(SCALES, right)]
+    return DepthPass(frames, disp, disp_px, depth, right, right_px, per_unit)
 
 
 def downsample(images: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
@@ -389,30 +413,50 @@ def scaled_intrinsics(K: torch.Tensor, factor: float) -> torch.Tensor:
 
 def stereo_terms(left: torch.Tensor, right: torch.Tensor, dp: DepthPass,
                  weights: LossWeights) -> dict[str, torch.Tensor]:
-    """``L_lrp`` (averaged over scales) and ``L_disp`` (per-scale ``1 / 2**s``, averaged).
+    """``L_lrp`` (averaged over scales), ``L_disp`` (per-scale ``1 / 2**s``, averaged) and,
+    with a right disparity map, ``L_lr`` (summed over scales, as monodepth's).
+
+    With the right map (``dp.disp_right``; monodepth's loss) ``L_lrp`` adds the right view's
+    photometric error and ``L_disp`` the right map's smoothness against the right image; both
+    right-view terms and ``L_lr`` count only images whose second camera is on the right
+    (positive baseline: unflipped or swapped samples).
 
     Args:
         left, right: (B, 3, 3, H, W) original stereo frames in [0, 1].
         dp: Depth-net's pass over ``dp.frames``.
-        weights: which of the two terms to compute (a zero weight skips it).
+        weights: which terms to compute (a zero weight skips one).
 
     Returns:
-        ``{"L_lrp": ..., "L_disp": ...}``, scalars.
+        ``{"L_lrp": ..., "L_disp": ...}`` and ``"L_lr"`` with a right map, scalars.
     """
     h, w = left.shape[-2:]
     imgs_l = left[:, dp.frames].transpose(0, 1).reshape(-1, 3, h, w)
     imgs_r = right[:, dp.frames].transpose(0, 1).reshape(-1, 3, h, w)
+    two = dp.disp_right is not None
+    use = dp.px_per_unit.view(-1) > 0 if two else None
     zero = left.new_zeros(())
-    lrp, smooth = zero, zero
+    lrp, smooth, lr = zero, zero, zero
     for s in SCALES:
         if weights.lambda_lrp > 0:
             size = dp.disp_px[s].shape[-2:]
-            lrp = lrp + left_right_loss(downsample(imgs_l, size), downsample(imgs_r, size),
-                                        dp.disp_px[s], weights.alpha)
+            l_s, r_s = downsample(imgs_l, size), downsample(imgs_r, size)
+            lrp = lrp + left_right_loss(l_s, r_s, dp.disp_px[s], weights.alpha)
+            if two:
+                lrp = lrp + right_left_loss(l_s, r_s, dp.disp_right_px[s], use, weights.alpha)
         if weights.lambda_disp > 0:
             img_s = F.interpolate(imgs_l, size=dp.disp[s].shape[-2:], mode="area")
             smooth = smooth + smoothness_loss(dp.disp[s], img_s) / 2**s
-    return {"L_lrp": lrp / len(SCALES), "L_disp": smooth / len(SCALES)}
+            if two:
+                img_r = F.interpolate(imgs_r, size=dp.disp[s].shape[-2:], mode="area")
+                smooth = smooth + smoothness_loss(dp.disp_right[s], img_r, use) / 2**s
+        if two and weights.lambda_lr > 0:
+            unit = dp.px_per_unit / 2**s  # pixels of this scale's own map
+            lr = lr + lr_consistency_loss(dp.disp[s], dp.disp_right[s], dp.disp[s] * unit,
+                                          dp.disp_right[s] * unit, use)
+    out = {"L_lrp": lrp / len(SCALES), "L_disp": smooth / len(SCALES)}
+    if two:
+        out["L_lr"] = lr
+    return out
 
 
 def photometric_term(left: torch.Tensor, dp: DepthPass, K: torch.Tensor, T_ego: torch.Tensor,
@@ -538,7 +582,8 @@ def forward_losses(batch: dict, depth_net: DepthNet, obj_net: ObjMotionNet | Non
     dp = run_depth_net(depth_net, aug_left, K, baseline, width, frames, stage == "objmotion",
                        weights.scale_mode)
     terms: dict[str, torch.Tensor] = {}
-    if weights.lambda_lrp > 0 or weights.lambda_disp > 0:
+    if weights.lambda_lrp > 0 or weights.lambda_disp > 0 or (
+            weights.lambda_lr > 0 and dp.disp_right is not None):
         terms.update(stereo_terms(left, right, dp, weights))
     extra: dict = {"depth_t": dp.of_frame(0 if stage == "depth" else 1)}
     if stage != "depth":
@@ -563,7 +608,8 @@ def forward_losses(batch: dict, depth_net: DepthNet, obj_net: ObjMotionNet | Non
 
     total = left.new_zeros(())
     for name, lam in (("L_p", weights.lambda_p), ("L_lrp", weights.lambda_lrp),
-                      ("L_disp", weights.lambda_disp), ("L_gc", weights.lambda_gc)):
+                      ("L_disp", weights.lambda_disp), ("L_lr", weights.lambda_lr),
+                      ("L_gc", weights.lambda_gc)):
         if name in terms and lam > 0:
             total = total + lam * terms[name]
     terms["total"] = total

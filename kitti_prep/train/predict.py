@@ -196,9 +196,9 @@ def predict_sample(sample: dict, depth_net, obj_net, m: int, device="cpu",
     left = torch.from_numpy(np.ascontiguousarray(sample["left"])).to(device)
     left = left.permute(0, 3, 1, 2).float()[None] / 255.0  # (1, 3, 3, H, W)
     H, W = left.shape[-2:]
-    disp_frac = depth_net(left[:, 1])[0]  # (1, 1, H, W), fraction of the shard width
+    disp_frac = depth_net(left[:, 1])[0][:, :1]  # (1, 1, H, W) left map, fraction of the width
     if post_process:
-        disp_frac = flip_average(disp_frac, depth_net(left[:, 1].flip(-1))[0])
+        disp_frac = flip_average(disp_frac, depth_net(left[:, 1].flip(-1))[0][:, :1])
     native = "size_native" in sample and "K_native" in sample
     if native:
         h, w = (int(v) for v in sample["size_native"])

@@ -59,8 +59,10 @@ def test_two_processes_train_exactly_like_one(tmp_path, stage):
     a, b = load_checkpoint(single.checkpoint), load_checkpoint(tmp_path / "two" / "checkpoint.pt")
     # Adam divides by the root of the squared gradients, so where a gradient is float rounding
     # noise (near zero) its sign, and so a whole step (lr 1e-3) of that weight, is noise too:
-    # a handful of weights may differ by up to two steps. A rank that trained on its own
-    # half-batch would differ almost everywhere.
+    # some weights (0.16 % in the joint stage, where the right disparity map's small
+    # consistency gradients add near-zero ones) may differ by up to two steps, while the logged
+    # losses of the first step agree to 1e-7. A rank that trained on its own half-batch would
+    # differ almost everywhere.
     off, total = 0, 0
     for net in ("depth_net", "objmotion_net"):
         for name, value in a[net].items():
@@ -69,14 +71,17 @@ def test_two_processes_train_exactly_like_one(tmp_path, stage):
                 assert float(diff.max()) <= 2.5e-3, (net, name)
                 off += int((diff > 2e-4 + 1e-3 * b[net][name].abs()).sum())
                 total += value.numel()
-    assert off <= 1e-3 * total, f"{off} of {total} weights differ"
+    assert off <= 2e-3 * total, f"{off} of {total} weights differ"
     rows_a = list(csv.DictReader(open(single.log)))
     rows_b = list(csv.DictReader(open(tmp_path / "two" / "log.csv")))
     assert len(rows_a) == len(rows_b) == 3
-    for ra, rb in zip(rows_a, rows_b):
-        for term in ("total", "L_lrp", "L_p", "L_gc"):
+    for step, (ra, rb) in enumerate(zip(rows_a, rows_b)):
+        # step 1 is the same computation split in two; later steps follow weights that the
+        # noise above moved
+        rel = 1e-5 if step == 0 else 5e-3
+        for term in ("total", "L_lrp", "L_disp", "L_lr", "L_p", "L_gc"):
             if ra[term]:
-                assert float(ra[term]) == pytest.approx(float(rb[term]), rel=1e-4, abs=1e-6)
+                assert float(ra[term]) == pytest.approx(float(rb[term]), rel=rel, abs=1e-6)
     assert (tmp_path / "two" / "checkpoint-3.pt").is_file()  # rank 0 wrote the history
 
 

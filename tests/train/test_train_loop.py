@@ -103,7 +103,7 @@ def test_load_checkpoint_errors(tmp_path):
         load_checkpoint(other)
     old = tmp_path / "v1.pt"
     torch.save({"format": "kitti-prep-checkpoint", "version": 1}, old)
-    with pytest.raises(CheckpointError, match=r"v1.pt has version 1, .* reads versions 2, 3, 4"):
+    with pytest.raises(CheckpointError, match=r"v1.pt has version 1, .* reads versions 2, 3, 4, 5"):
         load_checkpoint(old)
 
 
@@ -153,6 +153,15 @@ def test_checkpoints_before_version_4_have_the_whole_image_objmotion_input(tmp_p
                 "model": {"encoder": "resnet18"}}, old)
     assert load_checkpoint(old)["model"]["obj_input"] == "full"
     assert ModelConfig(**load_checkpoint(old)["model"]).obj_input == "full"
+
+
+@pytest.mark.parametrize("version", [2, 3, 4])
+def test_checkpoints_before_version_5_have_the_left_disparity_map_only(tmp_path, version):
+    old = tmp_path / "old.pt"
+    torch.save({"format": "kitti-prep-checkpoint", "version": version,
+                "model": {"encoder": "resnet18"}}, old)
+    assert ModelConfig(**load_checkpoint(old)["model"]).disparity_maps == 1
+    assert ModelConfig().disparity_maps == 2
 
 
 def test_model_config_rejects_an_unknown_objmotion_input():

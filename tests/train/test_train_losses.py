@@ -11,8 +11,10 @@ from kitti_prep.train.losses import (
     instance_mean_points,
     instance_median_points,
     left_right_loss,
+    lr_consistency_loss,
     photometric_error,
     photometric_loss,
+    right_left_loss,
     smoothness_loss,
     ssim_dissimilarity,
 )
@@ -140,6 +142,73 @@ def test_left_right_loss_zero_for_an_exact_integer_shift():
     left[..., 4:] = right[..., :-4]  # left(u) = right(u - 4)
     disp = torch.full((1, 1, 10, 30), 4.0)
     assert float(left_right_loss(left, right, disp)) < 1e-6
+
+
+def test_right_left_loss_zero_for_an_exact_integer_shift_and_counts_used_images_only():
+    left = torch.rand(2, 3, 10, 30)
+    right = torch.zeros_like(left)
+    right[..., :-4] = left[..., 4:]  # right(u) = left(u + 4)
+    disp = torch.full((2, 1, 10, 30), 4.0)
+    both = torch.tensor([True, True])
+    assert float(right_left_loss(left, right, disp, both)) < 1e-6
+    wrong = float(right_left_loss(left, right, disp * 0, both))
+    assert wrong > 0.05
+    assert float(right_left_loss(left, right, disp * 0, torch.tensor([True, False]))) == \
+        pytest.approx(wrong / 2, rel=0.2)
+    assert float(right_left_loss(left, right, disp * 0, torch.tensor([False, False]))) == 0.0
+
+
+def _near_uniform_block_at_the_right_border(d_true=6, start=20, w=30):
+    """A uniform surface at disparity ``d_true`` covering the left image's columns >= start,
+    in front of a random background at disparity 0."""
+    torch.manual_seed(3)
+    back = torch.rand(1, 3, 10, w)
+    left, right = back.clone(), back.clone()
+    left[..., start:] = 0.8
+    right[..., start - d_true:] = 0.8
+    return left, right
+
+
+def _block_disparity(d_block, start, w=30):
+    disp = torch.zeros(1, 1, 10, w)
+    disp[..., start:] = d_block
+    return disp
+
+
+def test_a_too_far_uniform_surface_costs_nothing_in_the_left_view_but_does_in_the_right():
+    """Why Depth-net predicts the right map too: at the right border of the left image, a
+    uniform near surface keeps every too-small left disparity on itself, so the left view's
+    loss is blind to it; the right view samples the background beside it."""
+    left, right = _near_uniform_block_at_the_right_border()
+    use = torch.tensor([True])
+    true_l, far_l = (float(left_right_loss(left, right, _block_disparity(d, 20)))
+                     for d in (6.0, 2.0))
+    assert far_l == pytest.approx(true_l, abs=1e-6)
+    true_r, far_r = (float(right_left_loss(left, right, _block_disparity(d, 14), use))
+                     for d in (6.0, 2.0))
+    assert true_r < 1e-6 and far_r > 0.03
+
+
+def test_lr_consistency_zero_for_agreeing_maps_and_the_difference_otherwise():
+    a = torch.full((2, 1, 8, 20), 0.1)
+    use = torch.tensor([True, True])
+    px = a * 20
+    assert float(lr_consistency_loss(a, a.clone(), px, px.clone(), use)) == 0.0
+    b = torch.full((2, 1, 8, 20), 0.05)
+    assert float(lr_consistency_loss(a, b, a * 20, b * 20, use)) == pytest.approx(0.1, rel=1e-5)
+    assert float(lr_consistency_loss(a, b, a * 20, b * 20, torch.tensor([False, True]))) == \
+        pytest.approx(0.05, rel=1e-5)
+
+
+def test_smoothness_loss_counts_used_images_only():
+    image = torch.rand(2, 3, 12, 16)
+    disp = torch.rand(2, 1, 12, 16)
+    whole = float(smoothness_loss(disp, image))
+    first = float(smoothness_loss(disp[:1], image[:1]))
+    assert float(smoothness_loss(disp, image, torch.tensor([True, False]))) == \
+        pytest.approx(first / 2, rel=1e-5)
+    assert float(smoothness_loss(disp, image, torch.tensor([True, True]))) == \
+        pytest.approx(whole, rel=1e-6)
 
 
 def test_smoothness_loss_zero_for_constant_and_linear_in_disparity():

@@ -45,6 +45,17 @@ def test_depth_net_four_scales_at_the_initial_disparity():
         assert 0.02 < float(o.median()) < 0.12
 
 
+@pytest.mark.parametrize("mode", ["residual", "concat", "none"])
+def test_two_map_depth_net_starts_its_right_map_as_the_left_one(mode):
+    torch.manual_seed(0)
+    net = DepthNet("resnet18", base_width=8, coarse_to_fine=mode, disparity_maps=2).eval()
+    with torch.no_grad():
+        out = net(torch.rand(2, 3, 64, 128))
+    assert [tuple(o.shape) for o in out] == [(2, 2, 64 // 2**s, 128 // 2**s) for s in range(4)]
+    for o in out:
+        assert torch.equal(o[:, 0], o[:, 1])
+
+
 def test_depth_net_eval_mode_output_varies_with_the_image():
     # no decoder normalisation: eval-mode outputs are not one clamped value over large areas
     torch.manual_seed(0)
@@ -73,6 +84,8 @@ def test_depth_net_rejects_bad_inputs_and_settings():
         DepthNet(max_disparity=0.0)
     with pytest.raises(ConfigError, match="init_disparity 0.5 must lie inside"):
         DepthNet(init_disparity=0.5)
+    with pytest.raises(ConfigError, match="disparity_maps must be 1 or 2, got 3"):
+        DepthNet(disparity_maps=3)
 
 
 def test_depth_net_normalises_only_in_the_encoder():

@@ -25,16 +25,48 @@ def _nets(seed=0):
 def test_forward_losses_depth_stage_computes_stereo_terms_only(batch):
     depth_net, obj_net = _nets()
     terms, extra = forward_losses(batch, depth_net, None, "depth", stage_weights("depth"))
-    assert set(terms) == {"L_lrp", "L_disp", "total"}
+    assert set(terms) == {"L_lrp", "L_disp", "L_lr", "total"}
     t = {k: float(v.detach()) for k, v in terms.items()}
-    assert t["total"] == pytest.approx(t["L_lrp"] + 0.5 * t["L_disp"], rel=1e-6)
+    assert t["L_lr"] > 0
+    assert t["total"] == pytest.approx(t["L_lrp"] + 0.5 * t["L_disp"] + t["L_lr"], rel=1e-6)
     assert extra["depth_t"].shape == (2, 1, 64, 128)
+
+
+def test_a_one_map_depth_net_has_no_right_view_terms(batch):
+    torch.manual_seed(0)
+    depth_net, _ = ModelConfig("resnet18", base_width=8, obj_width=4, disparity_maps=1).build()
+    terms, _ = forward_losses(batch, depth_net, None, "depth", stage_weights("depth"))
+    assert set(terms) == {"L_lrp", "L_disp", "total"}
+
+
+@pytest.mark.parametrize("stage", ["depth", "joint"])
+def test_a_batch_gradient_is_the_mean_of_its_halves(stage):
+    """Every term is a mean of per-image means, the right-view ones included (a mirrored
+    sample counting 0), so a batch split over processes gives the whole batch's gradient
+    (BatchNorm in eval mode here, so that the halves use the same statistics)."""
+    samples = [SceneDataset(n=4)[i] for i in range(4)]
+    # a mirrored sample (second camera on the left) has no right view: its terms count 0
+    samples[1] = dict(samples[1], baseline=-samples[1]["baseline"])
+    depth_net, obj_net = _nets()
+    depth_net.eval(), obj_net.eval()
+
+    def grads(part):
+        depth_net.zero_grad(), obj_net.zero_grad()
+        terms, _ = forward_losses(torch.utils.data.default_collate(part), depth_net, obj_net,
+                                  stage, stage_weights(stage))
+        terms["total"].backward()
+        return [p.grad.clone() for p in depth_net.parameters()]
+
+    whole, first, second = grads(samples), grads(samples[:2]), grads(samples[2:])
+    for g, a, b in zip(whole, first, second):
+        assert torch.allclose(g, (a + b) / 2, rtol=1e-4, atol=1e-5 * float(g.abs().max()))
 
 
 def test_forward_losses_joint_gradients_reach_both_networks(batch):
     depth_net, obj_net = _nets()
     terms, extra = forward_losses(batch, depth_net, obj_net, "joint", stage_weights("joint"))
-    assert set(terms) == {"L_p", "L_p_static", "L_p_dynamic", "L_lrp", "L_disp", "L_gc", "total"}
+    assert set(terms) == {"L_p", "L_p_static", "L_p_dynamic", "L_lrp", "L_disp", "L_lr", "L_gc",
+                          "total"}
     assert float(terms["L_p_dynamic"].detach()) > 0 and len(extra["batch_index"]) == 2
     terms["total"].backward()
     grads = [p.grad for p in depth_net.parameters()]
@@ -76,7 +108,8 @@ def test_lambda_gc_zero_is_the_ablation(batch):
     with torch.no_grad():
         terms, _ = forward_losses(batch, depth_net, obj_net, "joint", w)
     t = {k: float(v) for k, v in terms.items()}
-    assert t["total"] == pytest.approx(t["L_p"] + t["L_lrp"] + 25 * t["L_disp"], rel=1e-6)
+    assert t["total"] == pytest.approx(t["L_p"] + t["L_lrp"] + 25 * t["L_disp"] + t["L_lr"],
+                                       rel=1e-6)
     with pytest.raises(ConfigError, match="lambda_gc must be >= 0"):
         stage_weights("joint", lambda_gc=-1)
 
