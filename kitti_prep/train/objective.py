@@ -3,11 +3,11 @@
 Stages (the paper's schedule):
 
 - ``depth``: Depth-net alone on one left image per sample (the batch's ``depth_frame``, frame t
-  without it); ``L_lrp + lambda_disp * L_disp``
+  without it); ``L_lrp + lambda_disp * L_disp (+ lambda_lr * L_lr)``
   with the paper's pre-training ``lambda_disp = 0.5``.
 - ``joint``: both networks; Depth-net runs on the left images of t-1, t and t+1 (the depths at
-  t-1 and t+1 feed ``L_gc``); ``lambda_p L_p + lambda_lrp L_lrp + lambda_disp L_disp +
-  lambda_gc L_gc``.
+  t-1 and t+1 feed ``L_gc``); ``lambda_p L_p + lambda_lrp L_lrp + lambda_disp L_disp
+  (+ lambda_lr L_lr) + lambda_gc L_gc``.
 - ``objmotion``: Depth-net frozen (eval mode, no gradient); ``lambda_p L_p + lambda_gc L_gc``.
 
 Units and normalisation follow monodepth / GeoNet (README, "Training"): Depth-net predicts
@@ -17,7 +17,12 @@ area-downsampled to its size, with the intrinsics scaled to match (monodepth, Ge
 ``"upsample"`` upsamples every scale to the input size first, as monodepth2 does); ``L_lrp``
 and ``L_p`` are averaged over the four scales; ``L_disp`` is the edge-aware smoothness of the
 width-normalised disparity at each scale's own size, weighted by ``1 / 2**s`` and averaged over
-the scales the same way, so ``lambda_disp`` has monodepth's meaning. Every term is a mean over
+the scales the same way, so ``lambda_disp`` has monodepth's meaning. As in monodepth, Depth-net
+predicts the right image's disparity beside the left's (``ModelConfig.disparity_maps = 2``):
+``L_lrp`` then reconstructs both views, ``L_disp`` smooths both maps and ``L_lr`` (weight
+``lambda_lr = 1``, monodepth's ``alpha_lr``; summed over the scales) ties them; a mirrored sample
+(negative baseline: its second camera is on the left) has no right view, so these right-view
+parts count 0 for it. Every term is a mean over
 the batch's images of a per-image mean, so data-parallel training over processes is exact
 (:mod:`kitti_prep.train.distributed`).
 

@@ -71,7 +71,7 @@ CONFIGS = {
     # the rows evaluate (0: none, the last step's weights). obj_input: ObjMotion-net's input in
     # the joint stages (train --obj-input).
     "cpu": {"encoder": "resnet18", "base_width": 32, "size": (96, 320), "crop": None,
-            "batch": 2, "depth_steps": 4500, "joint_steps": 400, "raw": (96, 4),
+            "batch": 2, "depth_steps": 4500, "joint_steps": 1200, "raw": (96, 4),
             "flow": (16, 3), "tracking": (2, 20), "threads": 2,
             "depth_lr": 3e-4, "depth_halve_at": (0.6, 0.8), "ema_decay": 0.999,
             "obj_input": "crop"},
