@@ -8,6 +8,15 @@ alignment) with the one command, from the repository root::
 It writes ``tests/data/build_hashes.json``; ``tests/test_build_hashes.py`` rebuilds and compares.
 Without ``--record`` the script rebuilds and prints the differences (exit 1 when any).
 
+The same sources can give other bytes on another machine: the synthetic images, VO and the
+shards hold floats whose last bits depend on the CPU's vector instructions and the installed
+OpenCV / NumPy builds. So the file holds one or more *variants* (each with the environment it
+was recorded on), and a build passes when each group equals that group in one variant.
+``--record`` replaces every variant by this machine's (after an intended change, record again
+on each kind of machine CI runs on with ``--add-variant``); ``--add-variant`` keeps the recorded
+ones and adds this machine's, which is how a new kind of machine, with the same sources, is
+admitted.
+
 What is built (all from the synthetic generator, seed 0):
 
 - ``demo``: what ``kitti-prep demo`` builds with its defaults (4 scene flow 2015 scenes of 5
@@ -161,6 +170,47 @@ def build_hashes(work: Path, groups: tuple[str, ...] = ("demo", "raw")) -> dict[
     return hashes
 
 
+def environment() -> dict[str, str]:
+    """What a variant was recorded on: CPU, Python and the packages whose floats reach the
+    outputs."""
+    import platform
+
+    import cv2
+    import numpy
+    import scipy
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "python": platform.python_version(), "numpy": numpy.__version__,
+            "opencv": cv2.__version__, "scipy": scipy.__version__}
+
+
+def load_variants(path: Path = HASHES) -> list[dict]:
+    """The recorded variants, each ``{"environment": {...}, "hashes": {group: {file: sha}}}``
+    (a file of the earlier single-variant form ``{group: {file: sha}}`` is one variant)."""
+    data = json.loads(path.read_text())
+    if "variants" not in data:
+        return [{"environment": {}, "hashes": data}]
+    return data["variants"]
+
+
+def closest_differences(variants: list[dict], actual: dict) -> list[str]:
+    """Differences of each group of ``actual`` from the variant whose same group is nearest;
+    empty when every group equals that group of some variant."""
+    lines = []
+    for group, got in sorted(actual.items()):
+        options = [differences({group: v["hashes"].get(group, {})}, {group: got})
+                   for v in variants]
+        lines += min(options, key=len)
+    return lines
+
+
 def differences(expected: dict, actual: dict) -> list[str]:
     """One line per file whose hash differs, is missing or is new."""
     lines = []
@@ -174,17 +224,26 @@ def differences(expected: dict, actual: dict) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--record", action="store_true",
-                        help=f"write the hashes to {HASHES} instead of comparing")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--record", action="store_true",
+                      help=f"replace every variant in {HASHES} by this machine's hashes")
+    mode.add_argument("--add-variant", action="store_true",
+                      help="keep the recorded variants and add this machine's")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="kitti-prep-hashes-") as tmp:
         actual = build_hashes(Path(tmp))
-    if args.record:
+    if args.record or args.add_variant:
+        variants = load_variants() if args.add_variant and HASHES.is_file() else []
+        if any(v["hashes"] == actual for v in variants):
+            print(f"this machine's hashes are already one of the {len(variants)} variants")
+            return 0
+        variants.append({"environment": environment(), "hashes": actual})
         HASHES.parent.mkdir(parents=True, exist_ok=True)
-        HASHES.write_text(json.dumps(actual, indent=1, sort_keys=True) + "\n")
-        print(f"recorded {sum(map(len, actual.values()))} hashes in {HASHES}")
+        HASHES.write_text(json.dumps({"variants": variants}, indent=1, sort_keys=True) + "\n")
+        print(f"recorded {sum(map(len, actual.values()))} hashes in {HASHES} "
+              f"({len(variants)} variant(s))")
         return 0
-    lines = differences(json.loads(HASHES.read_text()), actual)
+    lines = closest_differences(load_variants(), actual)
     print("\n".join(lines) or "all outputs byte-identical to the recorded hashes")
     return 1 if lines else 0
 
