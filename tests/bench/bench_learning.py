@@ -1,6 +1,6 @@
 """Learning benchmark: does the bundled trainer learn depth and object motion? Prints JSON.
 
-Run (CPU configuration: ResNet-18 at base width 32 on whole 96x320 images; about 30 minutes
+Run (CPU configuration: ResNet-18 at base width 32 on whole 96x320 images; about 23 minutes
 on a quiet 2-core machine)::
 
     .venv/bin/python tests/bench/bench_learning.py --config cpu --work /tmp/bench_learning
