@@ -36,6 +36,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--obj-input", choices=("crop", "full"), default="crop",
                    help="ObjMotion-net's image input: the instance's box resampled to 64x128 "
                         "with its viewing rays (default), or the paper's whole masked image")
+    p.add_argument("--disparity-maps", type=int, choices=(1, 2), default=2,
+                   help="Depth-net's maps per image: 2 (default, monodepth's: the left and the "
+                        "right image's disparity, both views in the stereo loss and L_lr) or 1 "
+                        "(the left map only)")
     p.add_argument("--encoder-weights", metavar="PTH",
                    help="torchvision-format ResNet weights (a local file) for the encoder")
     p.add_argument("--workers", type=int, default=0, help="DataLoader worker processes")
@@ -117,7 +121,8 @@ def run(args: argparse.Namespace) -> int:
                       device=args.device, save_every=args.save_every,
                       encoder_weights=args.encoder_weights,
                       model=ModelConfig(encoder=args.encoder, base_width=args.base_width,
-                                        obj_input=args.obj_input))
+                                        obj_input=args.obj_input,
+                                        disparity_maps=args.disparity_maps))
     result = train(data, args.out, cfg, resume=args.resume, init=args.init, quiet=args.quiet,
                    on_checkpoint=_curves_writer())
     losses = ", ".join(f"{k} {v:.4f}" for k, v in result.last.items())

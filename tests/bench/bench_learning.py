@@ -58,6 +58,7 @@ import os
 import shutil
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 CONFIGS = {
@@ -74,17 +75,17 @@ CONFIGS = {
             "batch": 2, "depth_steps": 4500, "joint_steps": 1200, "raw": (96, 4),
             "flow": (16, 3), "tracking": (2, 20), "threads": 2,
             "depth_lr": 3e-4, "depth_halve_at": (0.6, 0.8), "ema_decay": 0.999,
-            "obj_input": "crop"},
+            "obj_input": "crop", "disparity_maps": 2},
     "gpu": {"encoder": "resnet50", "base_width": 64, "size": (192, 640), "crop": None,
             "batch": 2, "depth_steps": 20000, "joint_steps": 4000, "raw": (12, 60),
             "flow": (40, 3), "tracking": (4, 40), "threads": 8,
             "depth_lr": None, "depth_halve_at": (0.6, 0.8), "ema_decay": 0.999,
-            "obj_input": "crop"},
+            "obj_input": "crop", "disparity_maps": 2},
     # a smoke test of the chain itself (a few minutes): nothing is expected to be learned
     "smoke": {"encoder": "resnet18", "base_width": 8, "size": (64, 192), "crop": None,
               "batch": 2, "depth_steps": 8, "joint_steps": 4, "raw": (1, 6), "flow": (2, 3),
               "tracking": (1, 6), "threads": 2, "depth_lr": None, "depth_halve_at": (),
-              "ema_decay": 0.0, "obj_input": "crop"},
+              "ema_decay": 0.0, "obj_input": "crop", "disparity_maps": 2},
 }
 SEEDS = {"raw": 0, "flow": 1, "tracking": 2}
 SPLITS = {"raw": "raw", "flow": "flow2015", "tracking": "tracking"}
@@ -189,9 +190,9 @@ def run_inputs(cfg: dict, stage: str, steps: int, init: Path | None, device: str
     from kitti_prep.train import ModelConfig, TrainConfig
     from kitti_prep.train.loop import _jsonable
 
-    model = ModelConfig(cfg["encoder"], cfg["base_width"])
+    model = ModelConfig(cfg["encoder"], cfg["base_width"], disparity_maps=cfg["disparity_maps"])
     if stage != "depth":
-        model = ModelConfig(cfg["encoder"], cfg["base_width"], obj_input=cfg["obj_input"])
+        model = replace(model, obj_input=cfg["obj_input"])
     tc = TrainConfig(stage=stage, steps=steps, batch=cfg["batch"], save_every=max(1, steps // 4),
                      device=device, model=model, **overrides)
     inputs = {"stage": stage, "steps": steps, "encoder": cfg["encoder"],
@@ -367,6 +368,10 @@ def main(argv=None) -> int:
                          "instead of the configuration's; another input trains them in "
                          "joint_INPUT, joint_no_gc_INPUT beside the configuration's, from the "
                          "same depth stage")
+    ap.add_argument("--disparity-maps", type=int, choices=(1, 2),
+                    help="Depth-net's maps (train --disparity-maps) instead of the "
+                         "configuration's; in a --work of its own (with --keep it would retrain "
+                         "the main run's stages)")
     ap.add_argument("--depth-only", action="store_true",
                     help="stop after the depth stage's rows (for a schedule experiment)")
     args = ap.parse_args(argv)
@@ -380,6 +385,8 @@ def main(argv=None) -> int:
         cfg["depth_halve_at"] = tuple(args.depth_halve_at)
     if args.ema_decay is not None:
         cfg["ema_decay"] = args.ema_decay
+    if args.disparity_maps is not None:
+        cfg["disparity_maps"] = args.disparity_maps
     os.environ.setdefault("OMP_NUM_THREADS", str(args.threads or cfg["threads"]))
     import torch
 
@@ -399,7 +406,8 @@ def main(argv=None) -> int:
     seconds["train_depth"] = round(time.time() - t, 1)
     untrained = work / "untrained" / "checkpoint-0.pt"
     shutil.rmtree(untrained.parent, ignore_errors=True)  # its predictions belong to the old net
-    save_untrained(untrained, ModelConfig(cfg["encoder"], cfg["base_width"]))
+    save_untrained(untrained, ModelConfig(cfg["encoder"], cfg["base_width"],
+                                          disparity_maps=cfg["disparity_maps"]))
     last_depth = depth / f"checkpoint-{cfg['depth_steps']}.pt"
     if args.depth_only:
         print(json.dumps({"config": args.config, "settings": cfg, "device": args.device,

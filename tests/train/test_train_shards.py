@@ -180,6 +180,20 @@ def test_cli_train_obj_input_reaches_the_checkpoint_and_predict(shards, trained,
         assert (f["instance_class"][:] > 0).any()
 
 
+def test_cli_train_disparity_maps_reaches_the_checkpoint_and_predict(shards, tmp_path):
+    assert _train(shards, tmp_path / "r", "depth", 1, "--disparity-maps", "1") == 0
+    ckpt = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)
+    assert ckpt["model"]["disparity_maps"] == 1
+    assert ckpt["depth_net"]["heads.0.1.weight"].shape[0] == 1
+    with open(tmp_path / "r" / "log.csv", newline="") as fh:
+        assert next(csv.DictReader(fh))["L_lr"] == ""
+    out = tmp_path / "preds.h5"
+    assert main(["predict", "--checkpoint", str(tmp_path / "r" / "checkpoint.pt"),
+                 "--shards", str(shards), "--out", str(out), "-q"]) == 0
+    with h5py.File(out, "r") as f:
+        assert np.isfinite(f["depth"][:]).all()
+
+
 def test_cli_train_errors_are_one_line(shards, tmp_path, capsys):
     code = main(["train", "--shards", str(shards), "--stage", "depth", "--steps", "1",
                  "--out", str(tmp_path / "r"), "-q"])
