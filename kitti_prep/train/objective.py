@@ -367,20 +367,20 @@ def run_depth_net(depth_net: DepthNet, images: torch.Tensor, K: torch.Tensor,
     sign = torch.where(base < 0, -1.0, 1.0).to(images.dtype).view(-1, 1, 1, 1)
     per_unit = sign * wid.view(-1, 1, 1, 1).to(images.dtype)
 
-    def in_pixels(d: torch.Tensor, s: int) -> torch.Tensor:
-        if scale_mode == "upsample":
-            d, s = F.interpolate(d, size=(h, w), mode="bilinear", align_corners=False), 0
-        return d * per_unit / 2**s
+    upsample = scale_mode == "upsample"
+
+    def for_loss(d: torch.Tensor) -> torch.Tensor:  # the map the photometric terms compare
+        return F.interpolate(d, size=(h, w), mode="bilinear", align_corners=False) if upsample else d
 
     disp = [m[:, :1] for m in maps]
-    disp_px = [in_pixels(d, s) for s, d in zip(SCALES, disp)]
-    depth = [disparity_to_depth(F.interpolate(d, size=(h, w), mode="bilinear", align_corners=False)
-                                if scale_mode == "upsample" else d, fx, base, wid)
-             for d in disp]
+    sized = [for_loss(d) for d in disp]
+    disp_px = [d * per_unit / (1 if upsample else 2**s) for s, d in zip(SCALES, sized)]
+    depth = [disparity_to_depth(d, fx, base, wid) for d in sized]
     right = right_px = None
     if maps[0].shape[1] == 2:
         right = [m[:, 1:] for m in maps]
-        right_px = [in_pixels(d, s) for s, d in zip(SCALES, right)]
+        right_px = [for_loss(d) * per_unit / (1 if upsample else 2**s)
+                    for s, d in zip(SCALES, right)]
     return DepthPass(frames, disp, disp_px, depth, right, right_px, per_unit)
 
 
