@@ -57,6 +57,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "which pre-trains Depth-net, and 25 for joint)")
     p.add_argument("--lambda-gc", type=float,
                    help="geometric-constraint weight (default 1; 0 is the paper's ablation)")
+    p.add_argument("--lambda-hint", type=float,
+                   help="weight of L_hint, the pull towards OpenCV semi-global matching's "
+                        "disparity where it explains the left image better than Depth-net "
+                        "(default 1 in the depth and joint stages; 0: the paper's loss alone)")
     p.add_argument("--gc-centre", choices=("median", "mean"), default="median",
                    help="the instance centre that L_gc compares: the coordinate-wise median of "
                         "its 3D points (default: robust to mask pixels on the background) or "
@@ -117,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
                       lr_depth=args.lr_depth, lr_objmotion=args.lr_objmotion,
                       lr_halve_at=tuple(args.lr_halve_at),
                       lambda_disp=args.lambda_disp, lambda_gc=args.lambda_gc,
+                      lambda_hint=args.lambda_hint,
                       gc_centre=args.gc_centre, ema_decay=args.ema_decay, seed=args.seed, workers=args.workers,
                       device=args.device, save_every=args.save_every,
                       encoder_weights=args.encoder_weights,

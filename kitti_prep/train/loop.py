@@ -97,6 +97,8 @@ class TrainConfig:
         lambda_disp: smoothness weight (None: the paper's values, 0.5 for the depth stage
             (pre-training) and 25 for joint).
         lambda_gc: geometric-constraint weight (None: 1; 0 is the paper's ablation without L_gc).
+        lambda_hint: weight of ``L_hint``, the stereo matcher's hints
+            (:mod:`kitti_prep.train.hints`; None: 1 in the depth and joint stages; 0: off).
         gc_centre: the instance centre of ``L_gc``, ``"median"`` (default) or ``"mean"`` (the
             paper's Eq. 5; :class:`~kitti_prep.train.objective.LossWeights` says why).
         ema_decay: decay per step of a moving average of the weights that checkpoints keep
@@ -120,6 +122,7 @@ class TrainConfig:
     lr_halve_at: tuple[int, ...] = ()
     lambda_disp: float | None = None
     lambda_gc: float | None = None
+    lambda_hint: float | None = None
     gc_centre: str = "median"
     ema_decay: float = 0.0
     seed: int = 0
@@ -391,7 +394,8 @@ def _set_up(out: Path, cfg: TrainConfig, resume: bool, init) -> _Run:
         opt.load_state_dict(state["optimizer"])
         set_rng_state(state["rng"])
         start = int(state["step"])
-    weights = stage_weights(cfg.stage, cfg.lambda_disp, cfg.lambda_gc, cfg.gc_centre)
+    weights = stage_weights(cfg.stage, cfg.lambda_disp, cfg.lambda_gc, cfg.gc_centre,
+                            cfg.lambda_hint)
     _set_trainable(depth_net, obj_net, cfg.stage)
     average = None
     if cfg.ema_decay > 0:

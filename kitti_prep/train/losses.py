@@ -13,6 +13,8 @@ tensor that is differentiable with respect to its predicted inputs.
   warped with it (:func:`right_left_loss`).
 - ``L_lr``: monodepth's left-right disparity consistency, ``mean |d_l - d_r(u - D_l)| +
   mean |d_r - d_l(u + D_r)|`` (:func:`lr_consistency_loss`).
+- ``L_hint``: where a stereo matcher's disparity (:mod:`kitti_prep.train.hints`) explains
+  the left image better than the prediction, ``log(1 + |z - z_hint|)`` (:func:`hint_loss`).
 - ``L_disp``: edge-aware smoothness of the disparity as monodepth defines it, ``mean |dx d|
   exp(-|dx I|) + mean |dy d| exp(-|dy I|)`` on the width-normalised disparity ``d`` itself (not
   divided by its mean: the weight ``lambda_disp`` is tuned for these units), with the image
@@ -148,8 +150,52 @@ def left_right_loss(left: torch.Tensor, right: torch.Tensor, disparity: torch.Te
         Scalar: mean error over the pixels whose match (and its 3x3 window) lies inside the
         right image.
     """
+    error, valid = stereo_error(left, right, disparity, alpha)
+    return per_image_mean(error, valid)
+
+
+def stereo_error(left: torch.Tensor, right: torch.Tensor, disparity: torch.Tensor,
+                 alpha: float = ALPHA) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-pixel photometric error of the left image against the right warped by disparity.
+
+    Args:
+        left, right: (B, 3, H, W) rectified stereo images.
+        disparity: (B, 1, H, W) signed left disparity in pixels of this resolution.
+        alpha: SSIM weight.
+
+    Returns:
+        ``(error, valid)``: (B, 1, H, W) error, and bool, pixels whose match (and its 3x3
+        window) lies inside the right image.
+    """
     synth, valid = warp_stereo(right, disparity)
-    return per_image_mean(photometric_error(left, synth, alpha), erode_valid(valid))
+    return photometric_error(left, synth, alpha), erode_valid(valid)
+
+
+def hint_loss(error: torch.Tensor, valid: torch.Tensor, hint_error: torch.Tensor,
+              hint_valid: torch.Tensor, depth: torch.Tensor,
+              hint_depth: torch.Tensor) -> torch.Tensor:
+    """``L_hint``: pull the depth towards a stereo matcher's where the matcher explains the
+    image better (Watson et al. 2019's depth hints; :mod:`kitti_prep.train.hints`).
+
+    At a pixel with a hint whose photometric error is below the prediction's (or whose
+    prediction's match is out of view), the loss is ``log(1 + |z - z_hint|)``, depth in
+    metres; elsewhere 0. A wrong hint costs nothing: the prediction explains the image better.
+
+    Args:
+        error, valid: (B, 1, H, W) the prediction's photometric error and where it is in view
+            (:func:`stereo_error`).
+        hint_error, hint_valid: the same for the hint's disparity; ``hint_valid`` false where
+            there is no hint.
+        depth: (B, 1, H, W) predicted depth, metres.
+        hint_depth: (B, 1, H, W) the hint's depth, metres (any value where there is no hint).
+
+    Returns:
+        Scalar: the per-image mean over all pixels, averaged over the B images.
+    """
+    better = hint_valid & (~valid | (hint_error < error.detach()))
+    term = torch.log1p((depth - hint_depth).abs())
+    return per_image_mean(torch.where(better, term, torch.zeros_like(term)),
+                          torch.ones_like(better))
 
 
 def right_left_loss(left: torch.Tensor, right: torch.Tensor, disparity_right: torch.Tensor,

@@ -47,15 +47,18 @@ import torch.nn.functional as F
 from kitti_prep.errors import ConfigError
 from kitti_prep.train.data import color_augment, to_float_images
 from kitti_prep.train.depth_net import SCALES, DepthNet, disparity_to_depth
+from kitti_prep.train.hints import stereo_hints
 from kitti_prep.train.losses import (
     geometric_constraint_loss,
     instance_mean_points,
     instance_median_points,
-    left_right_loss,
+    hint_loss,
     lr_consistency_loss,
+    per_image_mean,
     photometric_loss,
     right_left_loss,
     smoothness_loss,
+    stereo_error,
 )
 from kitti_prep.train.objmotion_net import (
     CROP_SIZE,
@@ -68,7 +71,8 @@ from kitti_prep.train.warp import pixel_transforms, warp
 
 STAGES = ("depth", "joint", "objmotion")
 """The training stages (``TrainConfig.stage``), not the build pipeline's processing stages."""
-LOSS_TERMS = ("total", "L_p", "L_p_static", "L_p_dynamic", "L_lrp", "L_disp", "L_lr", "L_gc")
+LOSS_TERMS = ("total", "L_p", "L_p_static", "L_p_dynamic", "L_lrp", "L_disp", "L_lr", "L_hint",
+              "L_gc")
 SCALE_MODES = ("pyramid", "upsample")
 _CENTRE_FUNCTIONS = {"mean": instance_mean_points, "median": instance_median_points}
 GC_CENTRES = tuple(_CENTRE_FUNCTIONS)
@@ -86,6 +90,10 @@ class LossWeights:
             ``alpha_lr``); it applies when Depth-net predicts the right map too
             (``ModelConfig.disparity_maps = 2``), which also adds the right view to ``L_lrp``
             and its smoothness to ``L_disp``.
+        lambda_hint: weight of ``L_hint``, the pull towards a stereo matcher's disparity where
+            it explains the left image better than the prediction
+            (:mod:`kitti_prep.train.hints`; 1 as in Watson et al. 2019, 0: the paper's loss
+            alone). It applies wherever ``L_lrp`` does.
         alpha: SSIM weight inside the photometric error (0.85).
         use_vo_ok: drop static pixels of directions with untrusted ego-motion from ``L_p``.
         max_instances_per_batch: most instances fed to ObjMotion-net per step (the rest are
@@ -108,6 +116,7 @@ class LossWeights:
     lambda_disp: float = 25.0
     lambda_gc: float = 1.0
     lambda_lr: float = 1.0
+    lambda_hint: float = 1.0
     alpha: float = 0.85
     use_vo_ok: bool = True
     max_instances_per_batch: int = 32
@@ -119,7 +128,8 @@ class LossWeights:
 
 
 def stage_weights(stage: str, lambda_disp: float | None = None,
-                  lambda_gc: float | None = None, gc_centre: str = "median") -> LossWeights:
+                  lambda_gc: float | None = None, gc_centre: str = "median",
+                  lambda_hint: float | None = None) -> LossWeights:
     """The paper's weights for a stage.
 
     ``lambda_disp`` defaults to the paper's pre-training value 0.5 for the ``depth`` stage (it
@@ -135,20 +145,22 @@ def stage_weights(stage: str, lambda_disp: float | None = None,
         lambda_disp: smoothness weight (None: 0.5 for ``depth``, 25 for ``joint``).
         lambda_gc: geometric-constraint weight (None: 1; 0 gives the paper's ablation).
         gc_centre: ``L_gc``'s instance centre (:data:`GC_CENTRES`).
+        lambda_hint: ``L_hint``'s weight (None: 1 where ``L_lrp`` applies; 0 switches it off).
 
     Raises:
         ConfigError: unknown stage or centre, or a negative weight.
     """
     if stage not in STAGES:
         raise ConfigError(f"unknown stage {stage!r}; valid: {', '.join(STAGES)}")
-    for name, value in (("lambda_disp", lambda_disp), ("lambda_gc", lambda_gc)):
+    for name, value in (("lambda_disp", lambda_disp), ("lambda_gc", lambda_gc),
+                        ("lambda_hint", lambda_hint)):
         if value is not None and value < 0:
             raise ConfigError(f"{name} must be >= 0, got {value}")
     if gc_centre not in GC_CENTRES:
         raise ConfigError(f"unknown gc_centre {gc_centre!r}; valid: {', '.join(GC_CENTRES)}")
     w = LossWeights(gc_centre=gc_centre)
     if stage == "objmotion":
-        w.lambda_lrp = w.lambda_disp = w.lambda_lr = 0.0
+        w.lambda_lrp = w.lambda_disp = w.lambda_lr = w.lambda_hint = 0.0
     if stage == "depth":
         w.lambda_p = w.lambda_gc = 0.0
         w.lambda_disp = PRETRAIN_LAMBDA_DISP
@@ -156,6 +168,8 @@ def stage_weights(stage: str, lambda_disp: float | None = None,
         w.lambda_disp = float(lambda_disp)
     if lambda_gc is not None and stage != "depth":
         w.lambda_gc = float(lambda_gc)
+    if lambda_hint is not None and stage != "objmotion":
+        w.lambda_hint = float(lambda_hint)
     return w
 
 
@@ -417,7 +431,7 @@ def scaled_intrinsics(K: torch.Tensor, factor: float) -> torch.Tensor:
 
 
 def stereo_terms(left: torch.Tensor, right: torch.Tensor, dp: DepthPass,
-                 weights: LossWeights) -> dict[str, torch.Tensor]:
+                 weights: LossWeights, hints: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
     """``L_lrp`` (averaged over scales), ``L_disp`` (per-scale ``1 / 2**s``, averaged) and,
     with a right disparity map, ``L_lr`` (summed over scales, as monodepth's).
 
@@ -430,9 +444,14 @@ def stereo_terms(left: torch.Tensor, right: torch.Tensor, dp: DepthPass,
         left, right: (B, 3, 3, H, W) original stereo frames in [0, 1].
         dp: Depth-net's pass over ``dp.frames``.
         weights: which terms to compute (a zero weight skips one).
+        hints: (F*B, 1, H, W) signed hint disparity of the left images in pixels, rows as
+            ``dp``'s (:func:`kitti_prep.train.hints.stereo_hints`; 0 = none), or None; with
+            ``weights.lambda_hint > 0`` they give ``L_hint``, averaged over the scales as
+            ``L_lrp`` (each scale takes the nearest hint, in its own pixels).
 
     Returns:
-        ``{"L_lrp": ..., "L_disp": ...}`` and ``"L_lr"`` with a right map, scalars.
+        ``{"L_lrp": ..., "L_disp": ...}``, ``"L_lr"`` with a right map and ``"L_hint"`` with
+        hints, scalars.
     """
     h, w = left.shape[-2:]
     imgs_l = left[:, dp.frames].transpose(0, 1).reshape(-1, 3, h, w)
@@ -440,12 +459,16 @@ def stereo_terms(left: torch.Tensor, right: torch.Tensor, dp: DepthPass,
     two = dp.disp_right is not None
     use = dp.px_per_unit.view(-1) > 0 if two else None
     zero = left.new_zeros(())
-    lrp, smooth, lr = zero, zero, zero
+    with_hints = hints is not None and weights.lambda_hint > 0
+    lrp, smooth, lr, hint = zero, zero, zero, zero
     for s in SCALES:
-        if weights.lambda_lrp > 0:
+        if weights.lambda_lrp > 0 or with_hints:
             size = dp.disp_px[s].shape[-2:]
             l_s, r_s = downsample(imgs_l, size), downsample(imgs_r, size)
-            lrp = lrp + left_right_loss(l_s, r_s, dp.disp_px[s], weights.alpha)
+            error, valid = stereo_error(l_s, r_s, dp.disp_px[s], weights.alpha)
+            lrp = lrp + per_image_mean(error, valid)
+            if with_hints:
+                hint = hint + _hint_term(l_s, r_s, dp, s, hints, error, valid, weights.alpha)
             if two:
                 lrp = lrp + right_left_loss(l_s, r_s, dp.disp_right_px[s], use, weights.alpha)
         if weights.lambda_disp > 0:
@@ -461,7 +484,25 @@ def stereo_terms(left: torch.Tensor, right: torch.Tensor, dp: DepthPass,
     out = {"L_lrp": lrp / len(SCALES), "L_disp": smooth / len(SCALES)}
     if two:
         out["L_lr"] = lr
+    if with_hints:
+        out["L_hint"] = hint / len(SCALES)
     return out
+
+
+def _hint_term(left: torch.Tensor, right: torch.Tensor, dp: DepthPass, s: int,
+               hints: torch.Tensor, error: torch.Tensor, valid: torch.Tensor,
+               alpha: float) -> torch.Tensor:
+    """``L_hint`` at scale ``s`` (arguments as :func:`stereo_terms`; ``left``, ``right`` at the
+    scale's size, ``error``, ``valid`` the prediction's :func:`stereo_error` there)."""
+    size = tuple(error.shape[-2:])
+    h = F.interpolate(hints, size=size, mode="nearest") * (size[1] / hints.shape[-1])
+    hint_error, hint_valid = stereo_error(left, right, h, alpha)
+    hint_valid = hint_valid & (h != 0)
+    depth = dp.depth[s]
+    # depth * |disparity| is fx * |baseline| in this map's pixels, the same at every pixel
+    fxb = (depth * dp.disp_px[s].abs()).detach()
+    hint_depth = fxb / h.abs().clamp(min=1e-6)
+    return hint_loss(error, valid, hint_error, hint_valid, depth, hint_depth)
 
 
 def photometric_term(left: torch.Tensor, dp: DepthPass, K: torch.Tensor, T_ego: torch.Tensor,
@@ -540,6 +581,34 @@ def geometric_term(dp: DepthPass, K: torch.Tensor, labels: torch.Tensor, pseudo:
     return gc
 
 
+def batch_hints(batch: dict, frames: list[int], pick: torch.Tensor | None,
+                max_disparity: float) -> torch.Tensor:
+    """Stereo hints (:func:`kitti_prep.train.hints.stereo_hints`) of the left frames that
+    Depth-net runs on, from the batch's uint8 images.
+
+    Args:
+        batch: a collated batch (``left``, ``right`` (B, 3, H, W, 3) uint8, ``baseline`` (B,)
+            and optionally ``width`` (B,)).
+        frames: the triplet frames Depth-net ran on (ignored with ``pick``).
+        pick: (B,) the one frame per sample of the depth stage, or None.
+        max_disparity: Depth-net's range, a fraction of the full image width.
+
+    Returns:
+        (F*B, 1, H, W) float32 signed hint disparity in pixels, frame-major rows as
+        :class:`DepthPass`'s.
+    """
+    left, right = batch["left"], batch["right"]
+    b, w = left.shape[0], left.shape[3]
+    width = batch["width"].float() if "width" in batch else torch.full((b,), float(w))
+    if pick is not None:
+        rows = torch.arange(b)
+        pairs = [(left[rows, pick.cpu()], right[rows, pick.cpu()])]
+    else:
+        pairs = [(left[:, f], right[:, f]) for f in frames]
+    return torch.cat([stereo_hints(l, r, batch["baseline"], max_disparity * width)
+                      for l, r in pairs])
+
+
 def forward_losses(batch: dict, depth_net: DepthNet, obj_net: ObjMotionNet | None, stage: str,
                    weights: LossWeights, device="cpu") -> tuple[dict[str, torch.Tensor], dict]:
     """Run the networks on a collated batch and return every loss term of the stage.
@@ -586,10 +655,14 @@ def forward_losses(batch: dict, depth_net: DepthNet, obj_net: ObjMotionNet | Non
         frames = [0]
     dp = run_depth_net(depth_net, aug_left, K, baseline, width, frames, stage == "objmotion",
                        weights.scale_mode)
+    hints = None
+    if weights.lambda_hint > 0:
+        hints = batch_hints(batch, frames, pick if stage == "depth" else None,
+                            depth_net.max_disparity).to(left.device)
     terms: dict[str, torch.Tensor] = {}
-    if weights.lambda_lrp > 0 or weights.lambda_disp > 0 or (
+    if weights.lambda_lrp > 0 or weights.lambda_disp > 0 or hints is not None or (
             weights.lambda_lr > 0 and dp.disp_right is not None):
-        terms.update(stereo_terms(left, right, dp, weights))
+        terms.update(stereo_terms(left, right, dp, weights, hints))
     extra: dict = {"depth_t": dp.of_frame(0 if stage == "depth" else 1)}
     if stage != "depth":
         bi, ii = select_instances(labels[:, 1], classes, weights.max_instances_per_batch)
@@ -614,7 +687,7 @@ def forward_losses(batch: dict, depth_net: DepthNet, obj_net: ObjMotionNet | Non
     total = left.new_zeros(())
     for name, lam in (("L_p", weights.lambda_p), ("L_lrp", weights.lambda_lrp),
                       ("L_disp", weights.lambda_disp), ("L_lr", weights.lambda_lr),
-                      ("L_gc", weights.lambda_gc)):
+                      ("L_hint", weights.lambda_hint), ("L_gc", weights.lambda_gc)):
         if name in terms and lam > 0:
             total = total + lam * terms[name]
     terms["total"] = total

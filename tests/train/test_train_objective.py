@@ -25,18 +25,26 @@ def _nets(seed=0):
 def test_forward_losses_depth_stage_computes_stereo_terms_only(batch):
     depth_net, obj_net = _nets()
     terms, extra = forward_losses(batch, depth_net, None, "depth", stage_weights("depth"))
-    assert set(terms) == {"L_lrp", "L_disp", "L_lr", "total"}
+    assert set(terms) == {"L_lrp", "L_disp", "L_lr", "L_hint", "total"}
     t = {k: float(v.detach()) for k, v in terms.items()}
-    assert t["L_lr"] > 0
-    assert t["total"] == pytest.approx(t["L_lrp"] + 0.5 * t["L_disp"] + t["L_lr"], rel=1e-6)
+    assert t["L_lr"] > 0 and t["L_hint"] > 0
+    assert t["total"] == pytest.approx(t["L_lrp"] + 0.5 * t["L_disp"] + t["L_lr"] + t["L_hint"],
+                                       rel=1e-6)
     assert extra["depth_t"].shape == (2, 1, 64, 128)
+
+
+def test_lambda_hint_zero_gives_the_paper_loss_without_hints(batch):
+    depth_net, _ = _nets()
+    weights = stage_weights("depth", lambda_hint=0)
+    terms, _ = forward_losses(batch, depth_net, None, "depth", weights)
+    assert "L_hint" not in terms
 
 
 def test_a_one_map_depth_net_has_no_right_view_terms(batch):
     torch.manual_seed(0)
     depth_net, _ = ModelConfig("resnet18", base_width=8, obj_width=4, disparity_maps=1).build()
     terms, _ = forward_losses(batch, depth_net, None, "depth", stage_weights("depth"))
-    assert set(terms) == {"L_lrp", "L_disp", "total"}
+    assert set(terms) == {"L_lrp", "L_disp", "L_hint", "total"}
 
 
 @pytest.mark.parametrize("stage", ["depth", "joint"])

@@ -180,6 +180,17 @@ def test_cli_train_obj_input_reaches_the_checkpoint_and_predict(shards, trained,
         assert (f["instance_class"][:] > 0).any()
 
 
+def test_cli_train_lambda_hint_reaches_the_checkpoint_and_the_log(shards, tmp_path):
+    assert _train(shards, tmp_path / "r", "depth", 1, "--lambda-hint", "0") == 0
+    ckpt = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)
+    assert ckpt["train"]["lambda_hint"] == 0.0
+    with open(tmp_path / "r" / "log.csv", newline="") as fh:
+        assert next(csv.DictReader(fh))["L_hint"] == ""
+    assert _train(shards, tmp_path / "h", "depth", 1) == 0
+    with open(tmp_path / "h" / "log.csv", newline="") as fh:
+        assert float(next(csv.DictReader(fh))["L_hint"]) > 0
+
+
 def test_cli_train_disparity_maps_reaches_the_checkpoint_and_predict(shards, tmp_path):
     assert _train(shards, tmp_path / "r", "depth", 1, "--disparity-maps", "1") == 0
     ckpt = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)
