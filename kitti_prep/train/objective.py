@@ -3,11 +3,11 @@
 Stages (the paper's schedule):
 
 - ``depth``: Depth-net alone on one left image per sample (the batch's ``depth_frame``, frame t
-  without it); ``L_lrp + lambda_disp * L_disp (+ lambda_lr * L_lr)``
+  without it); ``L_lrp + lambda_disp * L_disp (+ lambda_lr * L_lr) + lambda_hint * L_hint``
   with the paper's pre-training ``lambda_disp = 0.5``.
 - ``joint``: both networks; Depth-net runs on the left images of t-1, t and t+1 (the depths at
   t-1 and t+1 feed ``L_gc``); ``lambda_p L_p + lambda_lrp L_lrp + lambda_disp L_disp
-  (+ lambda_lr L_lr) + lambda_gc L_gc``.
+  (+ lambda_lr L_lr) + lambda_hint L_hint + lambda_gc L_gc``.
 - ``objmotion``: Depth-net frozen (eval mode, no gradient); ``lambda_p L_p + lambda_gc L_gc``.
 
 Units and normalisation follow monodepth / GeoNet (README, "Training"): Depth-net predicts
@@ -22,7 +22,11 @@ predicts the right image's disparity beside the left's (``ModelConfig.disparity_
 ``L_lrp`` then reconstructs both views, ``L_disp`` smooths both maps and ``L_lr`` (weight
 ``lambda_lr = 1``, monodepth's ``alpha_lr``; summed over the scales) ties them; a mirrored sample
 (negative baseline: its second camera is on the left) has no right view, so these right-view
-parts count 0 for it. Every term is a mean over
+parts count 0 for it. ``L_hint`` (weight ``lambda_hint = 1``; :mod:`kitti_prep.train.hints`)
+pulls the left map towards OpenCV semi-global matching's disparity at the pixels where that
+disparity explains the left image better, at every scale the way ``L_lrp`` is computed: the
+photometric loss has local minima that a matcher searching every disparity does not get stuck
+in (Watson et al. 2019's depth hints). Every term is a mean over
 the batch's images of a per-image mean, so data-parallel training over processes is exact
 (:mod:`kitti_prep.train.distributed`).
 

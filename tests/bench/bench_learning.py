@@ -36,6 +36,10 @@ The chain, all on synthetic KITTI with exact ground truth (:mod:`kitti_prep.synt
 ``tests/bench/bench_objmotion_oracle.py`` trains ObjMotion-net on this benchmark's data with
 the exact depth in place of Depth-net's.
 
+Ablations, each in a ``--work`` of its own: ``--lambda-hint 0`` trains without the stereo
+hints (``L_hint``, :mod:`kitti_prep.train.hints`); ``--raw DRIVES FRAMES`` changes the training
+split's size.
+
 A schedule experiment: ``--depth-lr 1e-3 --depth-halve-at 0.6 0.8 --depth-only`` (in its own
 ``--work``, or ``--keep`` retrains the main run's depth stage with it); ``--ema-decay 0`` gives
 the last step's weights instead of the average.
@@ -230,8 +234,12 @@ def depth_schedule(cfg: dict) -> dict:
 
 
 def every_stage(cfg: dict) -> dict:
-    """``TrainConfig`` overrides of every stage: the weight average where one is set."""
-    return {"ema_decay": cfg["ema_decay"]} if cfg["ema_decay"] else {}
+    """``TrainConfig`` overrides of every stage: the weight average where one is set, and
+    ``L_hint``'s weight where ``--lambda-hint`` sets one."""
+    out = {"ema_decay": cfg["ema_decay"]} if cfg["ema_decay"] else {}
+    if cfg.get("lambda_hint") is not None:
+        out["lambda_hint"] = cfg["lambda_hint"]
+    return out
 
 
 def ego_only(pred: Path, out: Path) -> Path:
@@ -372,6 +380,13 @@ def main(argv=None) -> int:
                     help="Depth-net's maps (train --disparity-maps) instead of the "
                          "configuration's; in a --work of its own (with --keep it would retrain "
                          "the main run's stages)")
+    ap.add_argument("--lambda-hint", type=float, metavar="W",
+                    help="L_hint's weight in the depth and joint stages (train --lambda-hint) "
+                         "instead of the trainer's default 1; 0: without stereo hints (in a "
+                         "--work of its own)")
+    ap.add_argument("--raw", type=int, nargs=2, metavar=("DRIVES", "FRAMES"),
+                    help="the training split's drives and frames per drive instead of the "
+                         "configuration's (in a --work of its own)")
     ap.add_argument("--depth-only", action="store_true",
                     help="stop after the depth stage's rows (for a schedule experiment)")
     args = ap.parse_args(argv)
@@ -387,6 +402,10 @@ def main(argv=None) -> int:
         cfg["ema_decay"] = args.ema_decay
     if args.disparity_maps is not None:
         cfg["disparity_maps"] = args.disparity_maps
+    if args.lambda_hint is not None:
+        cfg["lambda_hint"] = args.lambda_hint
+    if args.raw is not None:
+        cfg["raw"] = tuple(args.raw)
     os.environ.setdefault("OMP_NUM_THREADS", str(args.threads or cfg["threads"]))
     import torch
 

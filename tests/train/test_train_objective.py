@@ -73,8 +73,8 @@ def test_a_batch_gradient_is_the_mean_of_its_halves(stage):
 def test_forward_losses_joint_gradients_reach_both_networks(batch):
     depth_net, obj_net = _nets()
     terms, extra = forward_losses(batch, depth_net, obj_net, "joint", stage_weights("joint"))
-    assert set(terms) == {"L_p", "L_p_static", "L_p_dynamic", "L_lrp", "L_disp", "L_lr", "L_gc",
-                          "total"}
+    assert set(terms) == {"L_p", "L_p_static", "L_p_dynamic", "L_lrp", "L_disp", "L_lr", "L_hint",
+                          "L_gc", "total"}
     assert float(terms["L_p_dynamic"].detach()) > 0 and len(extra["batch_index"]) == 2
     terms["total"].backward()
     grads = [p.grad for p in depth_net.parameters()]
@@ -116,8 +116,8 @@ def test_lambda_gc_zero_is_the_ablation(batch):
     with torch.no_grad():
         terms, _ = forward_losses(batch, depth_net, obj_net, "joint", w)
     t = {k: float(v) for k, v in terms.items()}
-    assert t["total"] == pytest.approx(t["L_p"] + t["L_lrp"] + 25 * t["L_disp"] + t["L_lr"],
-                                       rel=1e-6)
+    assert t["total"] == pytest.approx(t["L_p"] + t["L_lrp"] + 25 * t["L_disp"] + t["L_lr"]
+                                       + t["L_hint"], rel=1e-6)
     with pytest.raises(ConfigError, match="lambda_gc must be >= 0"):
         stage_weights("joint", lambda_gc=-1)
 
@@ -156,8 +156,9 @@ def test_forward_losses_rejects_missing_objmotion_net(batch):
 
 
 def test_train_overfits_one_sample(tmp_path):
+    """The paper's four losses alone (no hints) fit one sample within 24 steps."""
     cfg = TrainConfig(stage="joint", steps=24, batch=1, lr_depth=3e-3, lr_objmotion=1e-3,
-                      model=TINY)
+                      lambda_hint=0.0, model=TINY)
     result = train(SceneDataset(n=1), tmp_path / "run", cfg, quiet=True)
     import csv
 
