@@ -2,8 +2,9 @@
 
 ``log.csv`` has a header row naming its columns; ``step`` is the optimiser step, ``lr_*`` are
 learning rates, ``instances`` counts objects per batch, every other column is a loss term (e.g.
-``total, L_p, L_p_static, L_p_dynamic, L_lrp, L_disp, L_lr, L_gc``). Cells are empty where a stage did
-not compute a term. Columns are read by name, so columns appended later are plotted too.
+``total, L_p, L_p_static, L_p_dynamic, L_lrp, L_disp, L_lr, L_hint, L_gc``). Cells are empty
+where a stage did not compute a term. Columns are read by name, so columns appended later are
+plotted too.
 """
 
 from __future__ import annotations

@@ -434,8 +434,8 @@ def scaled_intrinsics(K: torch.Tensor, factor: float) -> torch.Tensor:
     return S @ K
 
 
-def stereo_terms(left: torch.Tensor, right: torch.Tensor, dp: DepthPass,
-                 weights: LossWeights, hints: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+def stereo_terms(left: torch.Tensor, right: torch.Tensor, dp: DepthPass, weights: LossWeights,
+                 hints: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
     """``L_lrp`` (averaged over scales), ``L_disp`` (per-scale ``1 / 2**s``, averaged) and,
     with a right disparity map, ``L_lr`` (summed over scales, as monodepth's).
 

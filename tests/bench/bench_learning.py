@@ -76,7 +76,7 @@ CONFIGS = {
     # the rows evaluate (0: none, the last step's weights). obj_input: ObjMotion-net's input in
     # the joint stages (train --obj-input).
     "cpu": {"encoder": "resnet18", "base_width": 32, "size": (96, 320), "crop": None,
-            "batch": 2, "depth_steps": 4500, "joint_steps": 1200, "raw": (96, 4),
+            "batch": 2, "depth_steps": 4500, "joint_steps": 1200, "raw": (192, 4),
             "flow": (16, 3), "tracking": (2, 20), "threads": 2,
             "depth_lr": 3e-4, "depth_halve_at": (0.6, 0.8), "ema_decay": 0.999,
             "obj_input": "crop", "disparity_maps": 2},
@@ -154,7 +154,8 @@ def data_inputs(name: str, cfg: dict) -> dict:
 
 
 def make_data(work: Path, cfg: dict, keep: bool) -> dict[str, Path]:
-    """Synthesise and build the three splits; returns their shard folders and roots."""
+    """Synthesise and build the three splits (the build with ``cfg["threads"]`` worker
+    processes: the same shards, sooner); returns their shard folders and roots."""
     from kitti_prep.builder import build
     from kitti_prep.config import load_pipeline
     from kitti_prep.synth import generate
@@ -173,7 +174,7 @@ def make_data(work: Path, cfg: dict, keep: bool) -> dict[str, Path]:
         generate(split, root, seed=inputs["seed"], sequences=inputs["sequences"],
                  frames=inputs["frames"], **kwargs)
         config = load_pipeline(split).with_stage_params("resize", size=list(cfg["size"]))
-        build(config, root, shards, masks=root / "masks.json")
+        build(config, root, shards, masks=root / "masks.json", workers=cfg["threads"])
         record(stamp, inputs)
     return paths
 
