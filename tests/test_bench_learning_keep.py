@@ -33,7 +33,7 @@ def fake_build(monkeypatch):
     def generate(split, root, **kwargs):
         Path(root).mkdir(parents=True, exist_ok=True)
 
-    def build(config, root, shards, masks=None):
+    def build(config, root, shards, masks=None, workers=1):
         Path(shards).mkdir(parents=True, exist_ok=True)
         (Path(shards) / "manifest.json").write_text("{}")
         built.append(Path(root).name)

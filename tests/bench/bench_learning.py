@@ -1,7 +1,7 @@
 """Learning benchmark: does the bundled trainer learn depth and object motion? Prints JSON.
 
-Run (CPU configuration: ResNet-18 at base width 32 on whole 96x320 images; about 23 minutes
-on a quiet 2-core machine)::
+Run (CPU configuration: ResNet-18 at base width 32 on whole 96x320 images, 192 training
+drives; about 30 minutes on a quiet 2-core machine)::
 
     .venv/bin/python tests/bench/bench_learning.py --config cpu --work /tmp/bench_learning
 
