@@ -5,10 +5,11 @@ too-small disparity that the loss cannot leave, most of all on large, near objec
 disparity is tens of pixels away. On the learning benchmark's training drives
 (``tests/bench/bench_learning.py``, 96 drives x 4 frames, no hints) Depth-net's disparity on
 objects nearer than 4 m stayed at 0.83 of the truth after 2250 steps, although the photometric
-error at the true disparity was lower on 94 % of those pixels (0.013 against 0.096). A classical stereo matcher searches every
-disparity and does not get stuck, so its disparity is a *hint*: where it explains the image
-better than the prediction, the prediction is pulled towards it (``L_hint``,
-:func:`kitti_prep.train.losses.hint_loss`); where it does not, it is ignored. This is the
+error at the true disparity was lower on 94 % of those pixels (0.013 against 0.096). A
+classical stereo matcher searches every disparity and does not get stuck, so its disparity is
+a *hint*: where it explains the image better than the prediction, the prediction is pulled
+towards it (``L_hint``, :func:`kitti_prep.train.losses.hint_loss`); where it does not, it is
+ignored. This is the
 "depth hints" idea of Watson et al. (ICCV 2019), computed here on the fly with one
 ``cv2.StereoSGBM`` setting instead of their fused, precomputed ones. The same matcher got
 82 % of those near-object pixels with 17 % D1 outliers (about 3 ms per 96x320 pair).
