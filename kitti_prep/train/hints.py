@@ -9,10 +9,9 @@ error at the true disparity was lower on 94 % of those pixels (0.013 against 0.0
 classical stereo matcher searches every disparity and does not get stuck, so its disparity is
 a *hint*: where it explains the image better than the prediction, the prediction is pulled
 towards it (``L_hint``, :func:`kitti_prep.train.losses.hint_loss`); where it does not, it is
-ignored. This is the
-"depth hints" idea of Watson et al. (ICCV 2019), computed here on the fly with one
-``cv2.StereoSGBM`` setting instead of their fused, precomputed ones. The same matcher got
-82 % of those near-object pixels with 17 % D1 outliers (about 3 ms per 96x320 pair).
+ignored. This is the "depth hints" idea of Watson et al. (ICCV 2019), computed here on the fly
+with one ``cv2.StereoSGBM`` setting instead of their fused, precomputed ones. The same matcher
+got 82 % of those near-object pixels with 17 % D1 outliers (about 3 ms per 96x320 pair).
 
 Hints are made from the images exactly as the losses see them (after crop and flip), so a
 flipped or mirrored sample needs no special geometry: a sample whose second camera is on the
