@@ -33,6 +33,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="image size (default 375x1242, KITTI's; smaller sizes for quick tests)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace the synthetic tree already in --out (refused otherwise)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="processes rendering sequences side by side (the same bytes for any count)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     add_quiet(p)
     p.set_defaults(func=run)
@@ -45,7 +47,8 @@ def run(args: argparse.Namespace) -> int:
 
     report = generate(args.split, args.out, seed=args.seed, frames=args.frames, sequences=args.sequences,
                       mask_noise=args.mask_noise, size=args.size, progress=not args.quiet,
-                      testing=args.testing, overwrite=args.overwrite)
+                      testing=args.testing, overwrite=args.overwrite,
+                      workers=args.workers)
     if args.json:
         print(json.dumps(report.summary(), sort_keys=True))
     else:

@@ -5,9 +5,13 @@ See :func:`generate`.
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import os
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -129,7 +133,7 @@ def generate(split: str, out: str | os.PathLike, *, seed: int = 0, frames: int |
              sequences: int | None = None, mask_noise: float = 1.0,
              size: tuple[int, int] = FULL_SIZE, progress: bool = False,
              sensor_noise: bool = True, testing: int | None = None,
-             overwrite: bool = False) -> SynthReport:
+             overwrite: bool = False, workers: int = 1) -> SynthReport:
     """Generate a synthetic KITTI split with exact ground truth and Mask R-CNN-like masks.
 
     Args:
@@ -153,15 +157,20 @@ def generate(split: str, out: str | os.PathLike, *, seed: int = 0, frames: int |
             ``max(1, sequences // 4)``.
         overwrite: delete the synthetic tree already in ``out`` first (only a folder that
             ``generate`` wrote: it holds ``synth_gt/``).
+        workers: processes rendering sequences side by side (1: this one). Every sequence has
+            its own random streams, and the masks are numbered in sequence order, so the files
+            are the same bytes whatever the count.
 
     Returns:
         A :class:`SynthReport`.
 
     Raises:
         ConfigError: unknown split or bad counts; ``out`` is a file, or a non-empty folder
-            (without ``overwrite``, or not a synthetic tree); ShapeError: bad size.
+            (without ``overwrite``, or not a synthetic tree); workers < 1; ShapeError: bad size.
     """
     n_seq, n_frames = _check(split, frames, sequences, float(mask_noise), size)
+    if int(workers) != workers or workers < 1:
+        raise ConfigError(f"synth workers must be a whole number >= 1, got {workers!r}")
     cv2.setNumThreads(1)
     cpu0 = time.process_time()
     out = Path(out)
@@ -169,26 +178,36 @@ def generate(split: str, out: str | os.PathLike, *, seed: int = 0, frames: int |
     rig = make_rig((int(size[0]), int(size[1])))
     writer = _make_writer(split, out, rig, n_seq, testing)
     writer.write_static()
-    bank = TextureBank(seed)
     report = SynthReport(split=split, out=str(out), seed=int(seed), frames=n_frames)
     masks = mk.MaskSet(rig.size, mask_noise, seed)
     bar = _progress_bar(progress, writer, n_frames, split)
+    job = partial(_generate_sequence, writer, split=split, out=out, rig=rig, seed=int(seed),
+                  n_frames=n_frames, mask_noise=float(mask_noise), sensor_noise=sensor_noise)
+    names = list(enumerate(writer.sequence_names()))
     render_cpu = mask_cpu = 0.0
     n_rendered = 0
-    for k, name in enumerate(writer.sequence_names()):
-        seq_render, seq_mask, n = _generate_sequence(
-            writer, k, name, split=split, out=out, rig=rig, seed=seed, n_frames=n_frames,
-            bank=bank, masks=masks, report=report, mask_noise=float(mask_noise),
-            sensor_noise=sensor_noise, bar=bar)
-        render_cpu += seq_render
-        mask_cpu += seq_mask
-        n_rendered += n
+    with _pool(int(workers), len(names)) as pool:
+        done = (pool.map(job, *zip(*names)) if pool is not None
+                else (job(k, name) for k, name in names))
+        for seq in done:  # in sequence order, whatever finished first
+            for frame in seq.frames:
+                masks.add_frame(frame)
+            report.sequences.append(seq.name)
+            report.sequence_frames.append(len(seq.frames))
+            report.images += seq.images
+            report.missed += seq.missed
+            report.spurious += seq.spurious
+            render_cpu += seq.render_cpu_s
+            mask_cpu += seq.mask_cpu_s
+            n_rendered += len(seq.frames)
+            if bar is not None:
+                bar.update(len(seq.frames))
     if bar is not None:
         bar.close()
     masks.write(out, out / GT_DIR / split)
     report.detections = len(masks.noisy)
     report.clean_detections = len(masks.clean)
-    report.cpu_s = time.process_time() - cpu0
+    report.cpu_s = time.process_time() - cpu0 + (render_cpu + mask_cpu if workers > 1 else 0.0)
     report.render_cpu_s = render_cpu
     report.mask_cpu_s = mask_cpu
     report.per_frame_cpu_s = render_cpu / max(n_rendered, 1)
@@ -216,15 +235,40 @@ def _progress_bar(progress: bool, writer, n_frames: int, split: str):
     return tqdm(total=total, desc=f"synth {split}", unit="frame", leave=False)
 
 
-def _generate_sequence(writer, k: int, name: str, *, split: str, out: Path, rig, seed: int,
-                       n_frames: int, bank: TextureBank, masks: mk.MaskSet, report: SynthReport,
-                       mask_noise: float, sensor_noise: bool, bar) -> tuple[float, float, int]:
-    """Render sequence ``k`` and write its frames, ground truth and masks.
+@dataclass
+class _SequenceResult:
+    """What :func:`_generate_sequence` sends back to :func:`generate` (picklable)."""
 
-    Returns:
-        ``(render_cpu_s, mask_cpu_s, frames)``: CPU seconds of rendering and writing, of the
-        masks, and the number of frames rendered.
-    """
+    name: str
+    frames: list[mk.EncodedFrame]
+    images: int
+    missed: int
+    spurious: int
+    render_cpu_s: float
+    mask_cpu_s: float
+
+
+@contextlib.contextmanager
+def _pool(workers: int, n_sequences: int):
+    """A process pool of ``workers`` (at most one per sequence), or None for this process."""
+    n = min(workers, n_sequences)
+    if n <= 1:
+        yield None
+        return
+    with ProcessPoolExecutor(n, initializer=cv2.setNumThreads, initargs=(1,)) as pool:
+        yield pool
+
+
+@functools.lru_cache(maxsize=2)
+def _texture_bank(seed: int) -> TextureBank:
+    """The seed's texture bank, made once per process (read only while rendering)."""
+    return TextureBank(seed)
+
+
+def _generate_sequence(writer, k: int, name: str, *, split: str, out: Path, rig, seed: int,
+                       n_frames: int, mask_noise: float, sensor_noise: bool) -> _SequenceResult:
+    """Render sequence ``k`` and write its frames and ground truth; its masks are encoded and
+    returned, for :func:`generate` to number and write with the others."""
     indices = writer.frame_indices(n_frames, k)
     world_seq, time_seq, sensor_seq, mask_seq = np.random.SeedSequence(
         [int(seed), _SPLIT_CODE[split], k]).spawn(4)
@@ -235,37 +279,33 @@ def _generate_sequence(writer, k: int, name: str, *, split: str, out: Path, rig,
     gtw = SequenceGTWriter(out, split, name, world, rig, int(seed), image_paths)
     categories = {o.id: o.category for o in world.objects}
     mask_rngs = mask_seq.spawn(len(indices))
-    frames_iter = render_sequence(world, bank, rig, indices, times, writer.cams, sensor_seq, sensor_noise)
-    render_cpu = mask_cpu = 0.0
+    frames_iter = render_sequence(world, _texture_bank(seed), rig, indices, times, writer.cams,
+                                  sensor_seq, sensor_noise)
+    result = _SequenceResult(name, [], 0, 0, 0, 0.0, 0.0)
     t0 = time.process_time()
     for j, frame in enumerate(frames_iter):
         writer.write_frame(ctx, frame)
         gtw.add(frame, writer.timestamp_ns(ctx, frame.time))
         t1 = time.process_time()
-        render_cpu += t1 - t0
-        _add_masks(masks, report, writer, k, name, frame, world.part_object(), categories,
-                   mask_noise, np.random.default_rng(mask_rngs[j]))
-        mask_cpu += time.process_time() - t1
-        if bar is not None:
-            bar.update(1)
+        result.render_cpu_s += t1 - t0
+        _add_masks(result, writer, k, name, frame, world.part_object(), categories, mask_noise,
+                   np.random.default_rng(mask_rngs[j]))
         t0 = time.process_time()
+        result.mask_cpu_s += t0 - t1
     gtw.close()
     writer.end_sequence(ctx, SequenceGT(gtw.folder))
-    report.sequences.append(name)
-    report.sequence_frames.append(len(indices))
-    return render_cpu, mask_cpu, len(indices)
+    return result
 
 
-def _add_masks(masks: mk.MaskSet, report: SynthReport, writer, k: int, name: str, frame,
-               part_object: np.ndarray, categories: dict[int, int], mask_noise: float,
-               rng: np.random.Generator) -> None:
-    """Add one frame's clean and noisy detections to ``masks`` and count them in ``report``."""
+def _add_masks(result: _SequenceResult, writer, k: int, name: str, frame, part_object: np.ndarray,
+               categories: dict[int, int], mask_noise: float, rng: np.random.Generator) -> None:
+    """Encode one frame's clean and noisy detections into ``result`` and count them."""
     obj_ids = part_object[frame.part]
     clean = mk.clean_detections(obj_ids, categories)
     noisy = mk.noisy_detections(clean, frame.outline_area, mask_noise, rng)
     rels = writer.left_images(k, frame.index)
-    masks.add(rels, clean, noisy, name, frame.index)
+    result.frames.append(mk.encode_frame(rels, clean, noisy, name, frame.index))
     present = {d.object_id for d in noisy}
-    report.missed += len(rels) * sum(1 for d in clean if d.object_id not in present)
-    report.spurious += len(rels) * sum(1 for d in noisy if d.object_id < 0)
-    report.images += len(frame.images)
+    result.missed += len(rels) * sum(1 for d in clean if d.object_id not in present)
+    result.spurious += len(rels) * sum(1 for d in noisy if d.object_id < 0)
+    result.images += len(frame.images)

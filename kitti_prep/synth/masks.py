@@ -224,6 +224,36 @@ def annotation(det: Detection, ann_id: int, image_id: int) -> dict:
             "score": float(det.score), "bbox": bbox, "area": int(det.mask.sum()), "iscrowd": 0}
 
 
+@dataclass
+class EncodedFrame:
+    """One frame's detections as COCO records without ids (:func:`encode_frame`), what
+    :meth:`MaskSet.add_frame` numbers and keeps.
+
+    Attributes:
+        file_names: the images of the frame (relative to the split root).
+        clean: ``(annotation, gt_object_id)`` per exact detection.
+        noisy: ``(annotation, identity)`` per noisy detection; identity: ``object_id``,
+            ``category_id``, ``true_category``.
+        sequence, frame: where the frame comes from.
+    """
+
+    file_names: list[str]
+    clean: list[tuple[dict, int]]
+    noisy: list[tuple[dict, dict]]
+    sequence: str
+    frame: int
+
+
+def encode_frame(file_names: list[str], clean: list[Detection], noisy: list[Detection],
+                 sequence: str, frame: int) -> EncodedFrame:
+    """RLE-encode one frame's clean and noisy detections (see :class:`EncodedFrame`)."""
+    return EncodedFrame(
+        list(file_names), [(annotation(det, 0, 0), det.object_id) for det in clean],
+        [(annotation(det, 0, 0), {"object_id": det.object_id, "category_id": det.category_id,
+                                  "true_category": det.true_category}) for det in noisy],
+        sequence, int(frame))
+
+
 class MaskSet:
     """Collects the detections of a split's images and writes the three JSON files:
     ``masks.json`` (noisy), ``masks_clean.json`` (exact, with ``gt_object_id``) and the identity
@@ -240,20 +270,22 @@ class MaskSet:
             frame: int) -> None:
         """Add the images ``file_names`` (relative to the split root; copies of one frame, e.g.
         frame 10 in the scene flow and multiview archives) and their detections."""
-        enc_clean = [annotation(det, 0, 0) for det in clean]
-        enc_noisy = [annotation(det, 0, 0) for det in noisy]
-        for file_name in file_names:
+        self.add_frame(encode_frame(file_names, clean, noisy, sequence, frame))
+
+    def add_frame(self, enc: EncodedFrame) -> None:
+        """Add a frame that :func:`encode_frame` encoded (perhaps in another process); images
+        and annotations are numbered in the order of the calls."""
+        for file_name in enc.file_names:
             image_id = len(self.images) + 1
             self.images.append({"id": image_id, "file_name": file_name, "height": self.size[0],
                                 "width": self.size[1]})
-            for det, ann in zip(clean, enc_clean):
+            for ann, object_id in enc.clean:
                 self.clean.append({**ann, "id": len(self.clean) + 1, "image_id": image_id,
-                                   "gt_object_id": det.object_id})
-            for det, ann in zip(noisy, enc_noisy):
+                                   "gt_object_id": object_id})
+            for ann, who in enc.noisy:
                 self.noisy.append({**ann, "id": len(self.noisy) + 1, "image_id": image_id})
                 self.identity.append({"id": len(self.noisy), "image_id": image_id, "file_name": file_name,
-                                      "sequence": sequence, "frame": int(frame), "object_id": det.object_id,
-                                      "category_id": det.category_id, "true_category": det.true_category})
+                                      "sequence": enc.sequence, "frame": enc.frame, **who})
 
     def write(self, out, gt_dir) -> None:
         """Write the JSON files under the split root ``out`` and the GT folder ``gt_dir``."""

@@ -110,8 +110,10 @@ class LinkedWriter:
         self.raw.write_static()
 
     def begin_sequence(self, k: int, world, times: np.ndarray) -> dict:
+        # every drive has the same frames; set here as well as for drive 0, because a worker
+        # process of generate() may begin with any drive
+        self.n_frames = len(times)
         if k == 0:
-            self.n_frames = len(times)
             entries = []
             for d, drive in enumerate(self.raw.drives):
                 entries += [None if f is None else (drive, f)

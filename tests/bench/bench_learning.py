@@ -154,8 +154,8 @@ def data_inputs(name: str, cfg: dict) -> dict:
 
 
 def make_data(work: Path, cfg: dict, keep: bool) -> dict[str, Path]:
-    """Synthesise and build the three splits (the build with ``cfg["threads"]`` worker
-    processes: the same shards, sooner); returns their shard folders and roots."""
+    """Synthesise and build the three splits (both with ``cfg["threads"]`` worker processes:
+    the same trees and shards, sooner); returns their shard folders and roots."""
     from kitti_prep.builder import build
     from kitti_prep.config import load_pipeline
     from kitti_prep.synth import generate
@@ -172,7 +172,7 @@ def make_data(work: Path, cfg: dict, keep: bool) -> dict[str, Path]:
         shutil.rmtree(shards, ignore_errors=True)
         kwargs = {"testing": 1} if split == "flow2015" else {}
         generate(split, root, seed=inputs["seed"], sequences=inputs["sequences"],
-                 frames=inputs["frames"], **kwargs)
+                 frames=inputs["frames"], workers=cfg["threads"], **kwargs)
         config = load_pipeline(split).with_stage_params("resize", size=list(cfg["size"]))
         build(config, root, shards, masks=root / "masks.json", workers=cfg["threads"])
         record(stamp, inputs)

@@ -47,6 +47,21 @@ def test_cli_synth_writes_split_and_reports_json(tmp_path, capsys):
     assert (tmp_path / "synth_gt/README.md").is_file()
 
 
+def test_cli_synth_renders_with_worker_processes(tmp_path, capsys):
+    rc = main(["synth", "--split", "raw", "--out", str(tmp_path), "--sequences", "2", "--frames",
+               "3", "--size", "40x120", "--workers", "2", "--json", "-q"])
+    assert rc == 0
+    report = json.loads(capsys.readouterr().out)
+    assert len(report["sequences"]) == 2 and report["sequence_frames"] == [3, 3]
+
+
+def test_cli_synth_refuses_a_bad_worker_count_in_one_line(tmp_path, capsys):
+    assert main(["synth", "--split", "raw", "--out", str(tmp_path / "t"), "--workers", "0",
+                 "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "synth workers must be a whole number >= 1, got 0" in err and err.count("\n") == 1
+
+
 def test_cli_synth_rejects_bad_size(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["synth", "--split", "raw", "--out", str(tmp_path), "--size", "big"])
