@@ -1,7 +1,7 @@
 """Learning benchmark: does the bundled trainer learn depth and object motion? Prints JSON.
 
-Run (CPU configuration: ResNet-18 at base width 32 on whole 96x320 images, 192 training
-drives; about 30 minutes on a quiet 2-core machine)::
+Run (CPU configuration: ResNet-18 at base width 32 on whole 96x320 images, 128 training
+drives of 12 frames; about 30 minutes on a quiet 2-core machine)::
 
     .venv/bin/python tests/bench/bench_learning.py --config cpu --work /tmp/bench_learning
 
@@ -75,13 +75,19 @@ CONFIGS = {
     # ema_decay: the moving average of the weights (train --ema-decay) in every stage, which
     # the rows evaluate (0: none, the last step's weights). obj_input: ObjMotion-net's input in
     # the joint stages (train --obj-input).
+    # raw: drives of 12 frames. A synthetic world lasts as long as its frames (plus a second),
+    # and its events (the ego stopping behind a car, cars pulling out or crossing) are timed
+    # within it. The evaluation scenes are frames 9-11 of 12-frame worlds; drives of 12 frames
+    # are the same worlds, so their triplets hold every phase the evaluation sees. 4-frame
+    # drives hold only the first 0.3 s of 1.3 s worlds: none of their frames has objects
+    # nearer than 4 m on over 20 % of its pixels, as 9 % of the evaluation scenes have.
     "cpu": {"encoder": "resnet18", "base_width": 32, "size": (96, 320), "crop": None,
-            "batch": 2, "depth_steps": 4500, "joint_steps": 1200, "raw": (192, 4),
+            "batch": 2, "depth_steps": 4500, "joint_steps": 900, "raw": (128, 12),
             "flow": (16, 3), "tracking": (2, 20), "threads": 2,
             "depth_lr": 3e-4, "depth_halve_at": (0.6, 0.8), "ema_decay": 0.999,
             "obj_input": "crop", "disparity_maps": 2},
     "gpu": {"encoder": "resnet50", "base_width": 64, "size": (192, 640), "crop": None,
-            "batch": 2, "depth_steps": 20000, "joint_steps": 4000, "raw": (12, 60),
+            "batch": 2, "depth_steps": 20000, "joint_steps": 4000, "raw": (60, 12),
             "flow": (40, 3), "tracking": (4, 40), "threads": 8,
             "depth_lr": None, "depth_halve_at": (0.6, 0.8), "ema_decay": 0.999,
             "obj_input": "crop", "disparity_maps": 2},
