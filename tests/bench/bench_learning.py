@@ -38,7 +38,7 @@ the exact depth in place of Depth-net's.
 
 Ablations, each in a ``--work`` of its own: ``--lambda-hint 0`` trains without the stereo
 hints (``L_hint``, :mod:`kitti_prep.train.hints`); ``--raw DRIVES FRAMES`` changes the training
-split's size.
+split's size; ``--joint-steps N`` the joint stages' length.
 
 A schedule experiment: ``--depth-lr 1e-3 --depth-halve-at 0.6 0.8 --depth-only`` (in its own
 ``--work``, or ``--keep`` retrains the main run's depth stage with it); ``--ema-decay 0`` gives
@@ -394,6 +394,8 @@ def main(argv=None) -> int:
     ap.add_argument("--raw", type=int, nargs=2, metavar=("DRIVES", "FRAMES"),
                     help="the training split's drives and frames per drive instead of the "
                          "configuration's (in a --work of its own)")
+    ap.add_argument("--joint-steps", type=int, metavar="N",
+                    help="the joint stages' steps instead of the configuration's")
     ap.add_argument("--depth-only", action="store_true",
                     help="stop after the depth stage's rows (for a schedule experiment)")
     args = ap.parse_args(argv)
@@ -413,6 +415,8 @@ def main(argv=None) -> int:
         cfg["lambda_hint"] = args.lambda_hint
     if args.raw is not None:
         cfg["raw"] = tuple(args.raw)
+    if args.joint_steps is not None:
+        cfg["joint_steps"] = args.joint_steps
     os.environ.setdefault("OMP_NUM_THREADS", str(args.threads or cfg["threads"]))
     import torch
 
