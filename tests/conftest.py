@@ -58,3 +58,18 @@ def build96(tmp_path_factory):
     config = load_pipeline("flow2015").with_stage_params("resize", size=[96, 320])
     build(config, root, out, masks=root / "masks_clean.json", progress=False)
     return out
+
+
+@pytest.fixture()
+def load_bench():
+    """``load_bench(name)``: a fresh module of ``tests/bench/NAME.py`` (a folder the suite does
+    not collect), loaded from its file."""
+
+    def load(name: str):
+        spec = importlib.util.spec_from_file_location(f"{name}_under_test",
+                                                      REPO / "tests" / "bench" / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    return load

@@ -5,21 +5,15 @@ synthesiser, the build and the trainer are replaced by recorders, so these tests
 decisions alone.
 """
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 
-BENCH = Path(__file__).parent / "bench" / "bench_learning.py"
-
 
 @pytest.fixture()
-def bench():
-    spec = importlib.util.spec_from_file_location("bench_learning_under_test", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def bench(load_bench):
+    return load_bench("bench_learning")
 
 
 @pytest.fixture()

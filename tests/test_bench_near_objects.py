@@ -1,7 +1,6 @@
 """``bench_near_objects.py`` counts the frames a trainer or the evaluation uses, and its shares
 are those of the synthesiser's exact depth and object ids."""
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -10,16 +9,10 @@ import pytest
 from kitti_prep.synth import generate
 from kitti_prep.synth.groundtruth import SequenceGT
 
-BENCH = Path(__file__).parent / "bench" / "bench_near_objects.py"
-
 
 @pytest.fixture()
-def bench():
-    spec = importlib.util.spec_from_file_location("bench_near_objects_under_test", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
+def bench(load_bench):
+    return load_bench("bench_near_objects")
 
 def _share(seq: Path, frame: int, near: float) -> float:
     gt = SequenceGT(seq)

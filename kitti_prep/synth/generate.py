@@ -11,7 +11,6 @@ import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
-from functools import partial
 from pathlib import Path
 
 import cv2
@@ -181,12 +180,14 @@ def generate(split: str, out: str | os.PathLike, *, seed: int = 0, frames: int |
     report = SynthReport(split=split, out=str(out), seed=int(seed), frames=n_frames)
     masks = mk.MaskSet(rig.size, mask_noise, seed)
     bar = _progress_bar(progress, writer, n_frames, split)
-    job = partial(_generate_sequence, writer, split=split, out=out, rig=rig, seed=int(seed),
-                  n_frames=n_frames, mask_noise=float(mask_noise), sensor_noise=sensor_noise)
+    job = functools.partial(_generate_sequence, writer, split=split, out=out, rig=rig,
+                            seed=int(seed), n_frames=n_frames, mask_noise=float(mask_noise),
+                            sensor_noise=sensor_noise)
     names = list(enumerate(writer.sequence_names()))
     render_cpu = mask_cpu = 0.0
     n_rendered = 0
     with _pool(int(workers), len(names)) as pool:
+        pooled = pool is not None
         done = (pool.map(job, *zip(*names)) if pool is not None
                 else (job(k, name) for k, name in names))
         for seq in done:  # in sequence order, whatever finished first
@@ -207,7 +208,8 @@ def generate(split: str, out: str | os.PathLike, *, seed: int = 0, frames: int |
     masks.write(out, out / GT_DIR / split)
     report.detections = len(masks.noisy)
     report.clean_detections = len(masks.clean)
-    report.cpu_s = time.process_time() - cpu0 + (render_cpu + mask_cpu if workers > 1 else 0.0)
+    # the workers' CPU time is theirs, not this process's
+    report.cpu_s = time.process_time() - cpu0 + (render_cpu + mask_cpu if pooled else 0.0)
     report.render_cpu_s = render_cpu
     report.mask_cpu_s = mask_cpu
     report.per_frame_cpu_s = render_cpu / max(n_rendered, 1)

@@ -266,15 +266,10 @@ class MaskSet:
         self.clean: list[dict] = []
         self.identity: list[dict] = []
 
-    def add(self, file_names: list[str], clean: list[Detection], noisy: list[Detection], sequence: str,
-            frame: int) -> None:
-        """Add the images ``file_names`` (relative to the split root; copies of one frame, e.g.
-        frame 10 in the scene flow and multiview archives) and their detections."""
-        self.add_frame(encode_frame(file_names, clean, noisy, sequence, frame))
-
     def add_frame(self, enc: EncodedFrame) -> None:
-        """Add a frame that :func:`encode_frame` encoded (perhaps in another process); images
-        and annotations are numbered in the order of the calls."""
+        """Add a frame that :func:`encode_frame` encoded (perhaps in another process): its
+        images (copies of one frame, e.g. frame 10 in the scene flow and multiview archives)
+        and their detections, numbered in the order of the calls."""
         for file_name in enc.file_names:
             image_id = len(self.images) + 1
             self.images.append({"id": image_id, "file_name": file_name, "height": self.size[0],

@@ -403,20 +403,12 @@ def main(argv=None) -> int:
     suffix = ""
     if args.obj_input is not None and args.obj_input != cfg["obj_input"]:
         cfg["obj_input"], suffix = args.obj_input, f"_{args.obj_input}"
-    if args.depth_lr is not None:
-        cfg["depth_lr"] = args.depth_lr
-    if args.depth_halve_at is not None:
-        cfg["depth_halve_at"] = tuple(args.depth_halve_at)
-    if args.ema_decay is not None:
-        cfg["ema_decay"] = args.ema_decay
-    if args.disparity_maps is not None:
-        cfg["disparity_maps"] = args.disparity_maps
-    if args.lambda_hint is not None:
-        cfg["lambda_hint"] = args.lambda_hint
-    if args.raw is not None:
-        cfg["raw"] = tuple(args.raw)
-    if args.joint_steps is not None:
-        cfg["joint_steps"] = args.joint_steps
+    for key, value in (("depth_lr", args.depth_lr), ("depth_halve_at", args.depth_halve_at),
+                       ("ema_decay", args.ema_decay), ("disparity_maps", args.disparity_maps),
+                       ("lambda_hint", args.lambda_hint), ("raw", args.raw),
+                       ("joint_steps", args.joint_steps)):
+        if value is not None:
+            cfg[key] = tuple(value) if isinstance(value, list) else value
     os.environ.setdefault("OMP_NUM_THREADS", str(args.threads or cfg["threads"]))
     import torch
 
