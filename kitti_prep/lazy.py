@@ -15,7 +15,9 @@ def lazy_exports(package: str, namespace: dict[str, Any],
     Args:
         package: the package's ``__name__``, for the error message.
         namespace: the package's ``globals()``; a resolved name is cached there.
-        exports: ``{public name: module that defines it}``.
+        exports: ``{public name: module that defines it}``; a name whose module is the
+            package's own subpackage of that name (``{"build": "kitti_prep.build"}``) stands for
+            the subpackage itself, which the import system binds to that name anyway.
 
     Returns:
         ``(__getattr__, __dir__)`` to assign in the package's ``__init__``.
@@ -25,7 +27,8 @@ def lazy_exports(package: str, namespace: dict[str, Any],
         module = exports.get(name)
         if module is None:
             raise AttributeError(f"module {package!r} has no attribute {name!r}")
-        value = getattr(importlib.import_module(module), name)
+        imported = importlib.import_module(module)
+        value = imported if module == f"{package}.{name}" else getattr(imported, name)
         namespace[name] = value
         return value
 

@@ -53,8 +53,8 @@ def shared_data() -> Path:
 def build96(tmp_path_factory):
     """Two synthetic scene flow 2015 scenes with clean masks, built at their native 96x320, so
     every ground-truth pixel lines up with an image pixel (adapters, export and plot tests)."""
-    from kitti_prep.builder import build
-    from kitti_prep.config import load_pipeline
+    from kitti_prep.build.builder import build
+    from kitti_prep.stages.pipeline_config import load_pipeline
     from kitti_prep.synth import generate
 
     root = tmp_path_factory.mktemp("synth96")

@@ -19,7 +19,7 @@ def bench(load_bench):
 @pytest.fixture()
 def fake_build(monkeypatch):
     """Replace synth.generate and builder.build; returns the list of built roots."""
-    import kitti_prep.builder
+    import kitti_prep.build.builder
     import kitti_prep.synth
 
     built = []
@@ -33,7 +33,7 @@ def fake_build(monkeypatch):
         built.append(Path(root).name)
 
     monkeypatch.setattr(kitti_prep.synth, "generate", generate)
-    monkeypatch.setattr(kitti_prep.builder, "build", build)
+    monkeypatch.setattr(kitti_prep.build.builder, "build", build)
     return built
 
 

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from .fake_kitti import make_flow2015_tree, make_odometry_tree, odometry_poses
-from kitti_prep.builder import build
-from kitti_prep.planning import plan_tasks
-from kitti_prep.subsets import assign_subset
-from kitti_prep.config import load_pipeline
+from kitti_prep.build.builder import build
+from kitti_prep.build.planning import plan_tasks
+from kitti_prep.build.subsets import assign_subset
+from kitti_prep.stages.pipeline_config import load_pipeline
 from kitti_prep.errors import ConfigError, DataLayoutError, OutputLockedError
 from kitti_prep.geometry import invert, scale_intrinsics
 from kitti_prep.io.images import read_rgb

@@ -67,12 +67,12 @@ def test_cli_build_odometry_with_gt_egomotion(tmp_path, capsys):
 
 
 def test_cli_unexpected_error_keeps_traceback(monkeypatch):
-    import kitti_prep.builder
+    import kitti_prep.build.builder
 
     def boom(*a, **k):
         raise RuntimeError("bug")
 
-    monkeypatch.setattr(kitti_prep.builder, "build", boom)
+    monkeypatch.setattr(kitti_prep.build.builder, "build", boom)
     with pytest.raises(RuntimeError):
         main(["build", "--split", "odometry", "--root", ".", "-q"])
 

@@ -1,8 +1,8 @@
 import pytest
 
-from kitti_prep.config import available_pipelines, load_pipeline, parse_pipeline
+from kitti_prep.stages.pipeline_config import available_pipelines, load_pipeline, parse_pipeline
 from kitti_prep.errors import ConfigError
-from kitti_prep.stages import TaskContext, make_stages
+from kitti_prep.stages.registry import TaskContext, make_stages
 
 
 MIN_STAGES = [{"name": "decode"}, {"name": "triplets"}]
@@ -88,7 +88,7 @@ def test_make_stages_rejects_unknown_names_and_parameters(stages, match):
 def test_reader_option_kinds_cover_exactly_each_readers_keywords():
     import inspect
 
-    from kitti_prep.config_types import READER_OPTIONS
+    from kitti_prep.stages.config_types import READER_OPTIONS
     from kitti_prep.io import eigen_test, flow2015, flow2015_tracking, odometry, raw, tracking_split
 
     listers = {"flow2015": flow2015.sequences, "flow2015_multiview": flow2015.multiview_sequences,

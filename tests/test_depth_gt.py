@@ -8,9 +8,9 @@ import h5py
 import numpy as np
 import pytest
 
-from kitti_prep.builder import build
+from kitti_prep.build.builder import build
 from kitti_prep.cli import main
-from kitti_prep.config import load_pipeline, parse_pipeline
+from kitti_prep.stages.pipeline_config import load_pipeline, parse_pipeline
 from kitti_prep.errors import ConfigError
 from kitti_prep.io.gt import encode_x256
 from kitti_prep.io.images import read_png_unchanged

@@ -103,8 +103,9 @@ def test_cycle_finder_finds_a_circle():
 
 def test_import_graph_sees_function_level_imports():
     graph = import_graph()
-    assert "kitti_prep.builder" in graph["kitti_prep.commands.build"]  # imported inside run()
-    assert "kitti_prep.executors" in graph["kitti_prep.builder"]
+    # imported inside run()
+    assert "kitti_prep.build.builder" in graph["kitti_prep.commands.build"]
+    assert "kitti_prep.build.executors" in graph["kitti_prep.build.builder"]
 
 
 _IMPORT_EACH = r"""
@@ -150,15 +151,56 @@ def test_import_kitti_prep_is_light_and_offers_the_entry_points():
 
 
 def test_kitti_prep_entry_points_are_the_library_functions():
-    from kitti_prep.builder import build
-    from kitti_prep.config import load_pipeline
     from kitti_prep.shards import ShardDataset
+    from kitti_prep.stages.pipeline_config import load_pipeline
 
-    assert (kitti_prep.build, kitti_prep.ShardDataset, kitti_prep.load_pipeline) == (
-        build, ShardDataset, load_pipeline)
+    assert (kitti_prep.ShardDataset, kitti_prep.load_pipeline) == (ShardDataset, load_pipeline)
 
 
-@pytest.mark.parametrize("package", ["kitti_prep", "kitti_prep.odometry", "kitti_prep.instances"])
+def test_kitti_prep_build_is_the_build_package_callable_as_the_function(monkeypatch):
+    import inspect
+
+    import kitti_prep.build.builder as builder
+    import kitti_prep.build.tasks as tasks  # the package's modules stay reachable beside the call
+
+    assert kitti_prep.build is sys.modules["kitti_prep.build"]
+    assert kitti_prep.build.tasks is tasks and kitti_prep.build.build is builder.build
+    assert inspect.signature(kitti_prep.build) == inspect.signature(builder.build)
+    calls = []
+    monkeypatch.setattr(builder, "build", lambda *a, **k: calls.append((a, k)) or "report")
+    from kitti_prep import build
+
+    assert build("flow2015", "root", "out", workers=2) == "report"
+    assert calls == [(("flow2015", "root", "out"), {"workers": 2})]
+
+
+CORE = {"kitti_prep", "kitti_prep.__main__", "kitti_prep.cli", "kitti_prep.errors",
+        "kitti_prep.lazy", "kitti_prep.sample"}
+"""The package root's own modules; every other concern lives in a subpackage."""
+
+
+def test_package_root_holds_only_the_core_modules():
+    graph = import_graph()
+    root = {name for name, path in _modules().items()
+            if path.parent == PACKAGE and name != PIPELINES}
+    assert root == CORE
+    assert {n.split(".")[1] for n in graph if n.count(".") >= 1} >= {"io", "stages", "build",
+                                                                      "shards", "train"}
+
+
+@pytest.mark.parametrize("package", ["kitti_prep.shards", "kitti_prep.io", "kitti_prep.geometry",
+                                     "kitti_prep.sample"])
+def test_lower_layers_know_nothing_of_the_build(package):
+    graph = import_graph()
+    upper = ("kitti_prep.build", "kitti_prep.stages", "kitti_prep.commands", "kitti_prep.cli")
+    reaches = {f"{name} -> {target}" for name, targets in graph.items()
+               if name == package or name.startswith(package + ".")
+               for target in targets if target.startswith(upper)}
+    assert reaches == set()
+
+
+@pytest.mark.parametrize("package", ["kitti_prep", "kitti_prep.odometry", "kitti_prep.instances",
+                                     "kitti_prep.build", "kitti_prep.stages"])
 def test_package_exports_resolve_to_their_modules(package):
     import importlib
 
@@ -169,10 +211,12 @@ def test_package_exports_resolve_to_their_modules(package):
             assert name in vars(pkg)
             continue
         try:
-            value = getattr(importlib.import_module(module), name)
+            imported = importlib.import_module(module)
         except ModuleNotFoundError as exc:  # an optional extra (torch)
             assert exc.name.split(".")[0] in OPTIONAL
             continue
+        # a name exported as the subpackage of that name is the subpackage (kitti_prep.build)
+        value = imported if module == f"{package}.{name}" else getattr(imported, name)
         assert getattr(pkg, name) is value
         assert name in dir(pkg)
 

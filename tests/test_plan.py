@@ -7,12 +7,12 @@ import json
 import pytest
 
 from .fake_kitti import make_odometry_tree
-from kitti_prep.builder import build
-from kitti_prep.subsets import assign_subset
+from kitti_prep.build.builder import build
+from kitti_prep.build.subsets import assign_subset
 from kitti_prep.cli import main
-from kitti_prep.config import load_pipeline
+from kitti_prep.stages.pipeline_config import load_pipeline
 from kitti_prep.errors import CorruptFileError, DataLayoutError
-from kitti_prep.plan import plan_counts, plan_from_file, read_drive_lengths
+from kitti_prep.build.counts import plan_counts, plan_from_file, read_drive_lengths
 
 
 def test_read_drive_lengths_counts_format(tmp_path):

@@ -51,8 +51,9 @@ Where this differs from monodepth2 on purpose:
 - ``stereo_T`` uses the build's baseline in metres, not monodepth2's fixed 0.1, so stereo-trained
   depths come out in metres (evaluate without monodepth2's 5.4 stereo scale factor).
 - The pyramid is built with OpenCV's area filter (a 2x2 box for each halving), not PIL's Lanczos.
-- ``depth_gt`` from a build's ``gt/depth_gt`` (stage ``depth_gt``, :mod:`kitti_prep.depth_gt`) is
-  what monodepth2's ``KITTIRAWDataset.get_depth`` makes: the velodyne scan projected with
+- ``depth_gt`` from a build's ``gt/depth_gt`` (stage ``depth_gt``,
+  :mod:`kitti_prep.stages.depth_gt`) is what monodepth2's ``KITTIRAWDataset.get_depth`` makes: the
+  velodyne scan projected with
   ``generate_depth_map`` (at 1/256 m steps: it is stored as uint16 x 256), then
   ``skimage.transform.resize(depth, (375, 1242), order=0, preserve_range=True,
   mode='constant')``. The stage stores camera 2 only, so an ``r`` line gets zeros where

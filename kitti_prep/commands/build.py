@@ -40,9 +40,9 @@ def run(args: argparse.Namespace) -> int:
     import json
     from dataclasses import asdict
 
-    from kitti_prep.builder import build
-    from kitti_prep.config import load_pipeline
-    from kitti_prep.executors import make_executor
+    from kitti_prep.build.builder import build
+    from kitti_prep.stages.pipeline_config import load_pipeline
+    from kitti_prep.build.executors import make_executor
 
     config = load_pipeline(args.split)
     if args.egomotion:

@@ -31,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
     import time
     from pathlib import Path
 
-    from kitti_prep.builder import build
+    from kitti_prep.build.builder import build
     from kitti_prep.errors import ConfigError
     from kitti_prep.io.images import write_png
     from kitti_prep.commands.verify import ok_line

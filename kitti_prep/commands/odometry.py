@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from kitti_prep.planning import default_root
+    from kitti_prep.build.planning import default_root
     from kitti_prep.commands.evaluate_odometry import format_metrics, metrics_json
     from kitti_prep.errors import ConfigError
     from kitti_prep.io.images import read_gray

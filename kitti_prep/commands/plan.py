@@ -24,8 +24,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import json
 
-    from kitti_prep.config import load_pipeline
-    from kitti_prep.plan import format_counts, plan_from_file
+    from kitti_prep.stages.pipeline_config import load_pipeline
+    from kitti_prep.build.counts import plan_from_file
+    from kitti_prep.shards.manifest import format_counts
 
     counts = plan_from_file(load_pipeline(args.split), args.drive_lengths)
     print(json.dumps(counts, sort_keys=True) if args.json else

@@ -40,8 +40,8 @@ def list_images(split: str, root: str | None, max_sequences: int | None = None
     can use (for splits with fixed triplet centres only the centres and their neighbours)."""
     from pathlib import Path
 
-    from kitti_prep.planning import default_root, list_sequences
-    from kitti_prep.config import load_pipeline
+    from kitti_prep.build.planning import default_root, list_sequences
+    from kitti_prep.stages.pipeline_config import load_pipeline
 
     config = load_pipeline(split)
     root_path = Path(root) if root is not None else default_root(config.reader)

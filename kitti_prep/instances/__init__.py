@@ -15,7 +15,7 @@ Modules (only :mod:`~kitti_prep.instances.maskrcnn` needs torch):
   :mod:`~kitti_prep.instances.crops`: masks as bounding-box crops.
 * :mod:`~kitti_prep.instances.struct2depth`: the struct2depth rule, the baseline.
 * :mod:`~kitti_prep.instances.stage`: ``make_align_stage(**params)``, the stage behind the
-  pipeline's ``instances`` (:func:`kitti_prep.stages.make_instances_stage`).
+  pipeline's ``instances`` (:func:`kitti_prep.stages.registry.make_instances_stage`).
 * :mod:`~kitti_prep.instances.maskrcnn`: torchvision Mask R-CNN from a local weights file.
 """
 

@@ -19,8 +19,8 @@ identity matters)::
       "identity": {...}                                # what the shards were built from
     }
 
-``identity`` (see :mod:`kitti_prep.identity`): in a task's partial manifest the full identity of
-its task plus the resolved config (``"config"``); in ``manifest.json`` the resolved split root,
+``identity`` (see :mod:`kitti_prep.build.identity`): in a task's partial manifest the full identity
+of its task plus the resolved config (``"config"``); in ``manifest.json`` the resolved split root,
 the masks file's sha256, whether inputs were content-hashed, and ``"tasks"``: shard file ->
 digest of its task identity.
 
@@ -380,3 +380,36 @@ def egomotion_quality(vo_inliers, vo_rmse, vo_ok) -> dict:
         "inliers_median": float(np.median(inl)) if inl.size else None,
         "rmse_median": float(np.median(rmse)) if rmse.size else None,
     }
+
+
+def format_counts(c: dict) -> str:
+    """Render a counts record as lines of text.
+
+    Args:
+        c: the dict of :func:`kitti_prep.build.counts.plan_counts` (``kitti-prep plan``), as a
+            manifest stores it in ``info.counts``: ``excluded``, ``sequences_read``,
+            ``frames_read``, ``lost_at_ends``, ``lost_at_gaps``, ``triplets``, ``train``,
+            ``val``, ``assign`` (and optionally ``source``).
+
+    Returns:
+        The lines, joined by newlines (no trailing newline).
+    """
+    ex = c["excluded"]
+    lines = ["how the counts arise" + (f" (from {c['source']})" if c.get("source") else "")]
+    if ex["sequences"]:
+        lines.append(f"  excluded             {ex['sequences']} sequences, {ex['frames']} frames: "
+                     f"{ex['reason']}")
+    lines += [
+        f"  read                 {c['sequences_read']} sequences, {c['frames_read']} frames",
+        f"  lost at ends         {c['lost_at_ends']} frames (first and last of each sequence)",
+        f"  lost at gaps         {c['lost_at_gaps']} frames (next to a missing frame number)",
+        f"  triplets             {c['triplets']}",
+    ]
+    a = c["assign"]
+    for name in ("train", "val"):
+        s = c[name]
+        lines.append(f"    {name:<5}              {s['triplets']} triplets, {s['groups']} groups "
+                     f"({s['sequences']} sequences)")
+    lines.append(f"  train/val            by group, val_fraction {a['val_fraction']}, "
+                 f"seed {a['seed']}")
+    return "\n".join(lines)

@@ -14,7 +14,7 @@ import numpy as np
 
 from kitti_prep.errors import ShardError
 from kitti_prep.shards.damage import dataset_names, reading
-from kitti_prep.shards.manifest import Manifest, egomotion_quality
+from kitti_prep.shards.manifest import Manifest, egomotion_quality, format_counts
 from kitti_prep.shards.reader import open_shard
 
 TOP_REASONS = 5
@@ -253,8 +253,6 @@ def format_summary(s: dict) -> str:
     width = max(len(r[0]) for r in rows)
     lines = [f"{label:<{width}}  {value}" for label, value in rows]
     if s.get("counts"):
-        from kitti_prep.plan import format_counts
-
         lines += ["", format_counts(s["counts"])]
     if s.get("pairs"):
         from kitti_prep.io.flow2015_tracking import format_report

@@ -68,8 +68,8 @@ def decode_floor(root: Path, frames: int) -> float:
 
 
 def run_build(root: Path, out: Path, workers: int = 1, prefetch: int = 2) -> dict:
-    from kitti_prep.builder import build
-    from kitti_prep.config import load_pipeline
+    from kitti_prep.build.builder import build
+    from kitti_prep.stages.pipeline_config import load_pipeline
 
     cfg = load_pipeline("raw").with_stage_params("egomotion", source="none")
     cfg = cfg.with_stage_params("decode", prefetch=prefetch)

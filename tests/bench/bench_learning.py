@@ -225,8 +225,8 @@ def make_data(work: Path, cfg: dict, keep: bool, overwrite: bool = False) -> dic
     With ``keep``, a split whose record says it was made from the same inputs is reused. Data
     that must be remade is deleted only with ``overwrite`` (SystemExit otherwise, naming the
     folders and what differs), so a benchmark never removes another run's data unasked."""
-    from kitti_prep.builder import build
-    from kitti_prep.config import load_pipeline
+    from kitti_prep.build.builder import build
+    from kitti_prep.stages.pipeline_config import load_pipeline
     from kitti_prep.synth import generate
 
     paths = {}
@@ -256,8 +256,8 @@ def make_multiview(work: Path, cfg: dict, keep: bool, overwrite: bool = False) -
     :func:`split_seed` ``"multiview"``) built as the ``flow2015_multiview`` split (the testing
     subset only), as the paper fine-tunes ObjMotion-net on KITTI's multi-view testing scenes.
     Reuse and deletion as :func:`make_data`."""
-    from kitti_prep.builder import build
-    from kitti_prep.config import load_pipeline
+    from kitti_prep.build.builder import build
+    from kitti_prep.stages.pipeline_config import load_pipeline
     from kitti_prep.synth import generate
 
     root, shards = work / "multiview_tree", work / "multiview_shards"

@@ -34,7 +34,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 _CHILD = """
 import json, resource, sys, time
-from kitti_prep.builder import build
+from kitti_prep.build.builder import build
 t0 = time.perf_counter()
 report = build("raw", sys.argv[1], sys.argv[2], masks=sys.argv[3], overwrite=True)
 print(json.dumps({"peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,

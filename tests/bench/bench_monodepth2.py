@@ -224,8 +224,8 @@ def main() -> None:
     cv2.setNumThreads(1)
     torch.set_num_threads(1)
     from kitti_prep.adapters.monodepth2 import KittiPrepMonoDataset, read_split, to_float
-    from kitti_prep.builder import build
-    from kitti_prep.config import load_pipeline
+    from kitti_prep.build.builder import build
+    from kitti_prep.stages.pipeline_config import load_pipeline
     from kitti_prep.export import export
     from kitti_prep.synth import generate
 

@@ -69,7 +69,7 @@ def load() -> list[float]:
 
 def pipeline_toml(path: Path, frames_per_shard: int) -> Path:
     """The raw pipeline with ego-motion off and ``frames_per_shard`` frames per task."""
-    from kitti_prep.config import load_pipeline
+    from kitti_prep.stages.pipeline_config import load_pipeline
 
     cfg = load_pipeline("raw").to_dict()
     lines = [f"name = {json.dumps(cfg['name'])}", f"reader = {json.dumps(cfg['reader'])}", "",
@@ -90,8 +90,8 @@ def child_build(root: str, out: str, toml: str, workers: int, executor: str) -> 
     """One build in this (fresh) process."""
     import cv2
 
-    from kitti_prep.builder import build
-    from kitti_prep.executors import make_executor
+    from kitti_prep.build.builder import build
+    from kitti_prep.build.executors import make_executor
 
     cv2.setNumThreads(1)
     cpu0 = time.process_time()

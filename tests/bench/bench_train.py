@@ -85,8 +85,8 @@ def main() -> None:
     args = ap.parse_args()
     cv2.setNumThreads(1)
     torch.set_num_threads(args.threads)
-    from kitti_prep.builder import build
-    from kitti_prep.config import load_pipeline
+    from kitti_prep.build.builder import build
+    from kitti_prep.stages.pipeline_config import load_pipeline
     from kitti_prep.synth import generate
 
     load_before = os.getloadavg()

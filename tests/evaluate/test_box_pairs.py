@@ -9,9 +9,9 @@ import h5py
 import pytest
 
 from .evalfakes import write_preds
-from kitti_prep.builder import build
+from kitti_prep.build.builder import build
 from kitti_prep.cli import main
-from kitti_prep.config import load_pipeline
+from kitti_prep.stages.pipeline_config import load_pipeline
 from kitti_prep.errors import ConfigError, CorruptFileError, DataLayoutError
 from kitti_prep.evaluate.box_pairs import pair_keys
 from kitti_prep.io.raw_mapping import TrackingLocation

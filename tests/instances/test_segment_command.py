@@ -29,6 +29,6 @@ def test_list_images_keeps_only_frames_around_fixed_triplet_centres(monkeypatch,
     frames = tuple(FrameSpec(index=i, left_path=str(tmp_path / f"{i:02d}.png"), right_path="",
                              rel_path=f"scene/{i:02d}.png") for i in range(21))
     spec = SequenceSpec("000000", "000000", calib, frames, triplet_centres=(10,))
-    monkeypatch.setattr("kitti_prep.planning.list_sequences", lambda config, root: [spec])
+    monkeypatch.setattr("kitti_prep.build.planning.list_sequences", lambda config, root: [spec])
     items = segment.list_images("flow2015", str(tmp_path))
     assert [rel for rel, _ in items] == ["scene/09.png", "scene/10.png", "scene/11.png"]

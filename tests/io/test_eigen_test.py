@@ -10,7 +10,7 @@ import h5py
 import numpy as np
 import pytest
 
-from kitti_prep.builder import build
+from kitti_prep.build.builder import build
 from kitti_prep.cli import main
 from kitti_prep.errors import DataLayoutError
 from kitti_prep.io import eigen_test
@@ -71,7 +71,7 @@ def test_build_makes_the_listed_frames_and_lone_ones(synth_raw, tmp_path):
     split = tmp_path / "split.txt"
     split.write_text(f"2011_09_26/{DRIVE} 0 l\n2011_09_26/{DRIVE} 4 l\n2011_09_26/{DRIVE} 7 l\n"
                      f"2011_09_26/{DRIVE} 40 l\n")
-    from kitti_prep.config import load_pipeline
+    from kitti_prep.stages.pipeline_config import load_pipeline
 
     config = load_pipeline(PIPELINE)
     config = type(config)(**{**config.__dict__, "reader_options": {"split_file": str(split)}})
@@ -158,8 +158,8 @@ def test_build_predict_evaluate_chain(synth_raw, tmp_path, capsys):
 
 
 def test_plan_of_the_61_drives_makes_the_697_frames():
-    from kitti_prep.config import load_pipeline
-    from kitti_prep.plan import plan_from_file
+    from kitti_prep.stages.pipeline_config import load_pipeline
+    from kitti_prep.build.counts import plan_from_file
 
     c = plan_from_file(load_pipeline(PIPELINE), REPO / "data" / "kitti_raw_drive_lengths.txt")
     assert (c["triplets"], c["sequences_read"], c["excluded"]["sequences"]) == (697, 28, 33)

@@ -1,8 +1,8 @@
 import pytest
 
 from ..fake_kitti import make_tracking_tree
-from kitti_prep.builder import build
-from kitti_prep.config import load_pipeline
+from kitti_prep.build.builder import build
+from kitti_prep.stages.pipeline_config import load_pipeline
 from kitti_prep.errors import ConfigError, DataLayoutError
 from kitti_prep.io import tracking_split
 from kitti_prep.shards import ShardDataset

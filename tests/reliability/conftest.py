@@ -20,7 +20,7 @@ def odo_tree(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def odo_pipeline(tmp_path_factory) -> Path:
     """The odometry pipeline with 6 frames per shard (several tasks on a small tree)."""
-    from kitti_prep.config import load_pipeline
+    from kitti_prep.stages.pipeline_config import load_pipeline
 
     text = load_pipeline("odometry").to_dict()
     path = tmp_path_factory.mktemp("pipe") / "odometry_small.toml"

@@ -44,7 +44,7 @@ def kill_build(command: list[str], out: Path, point: tuple, env: dict, cwd: Path
         point: ``("lock", seconds)``: that long after this build takes the output lock;
             ``("tmp", k)``: while a shard is being written and at least ``k`` shards are done;
             ``("frame", n)``: the build kills itself at its n-th decoded frame (in-process
-            builds only: the fault hook of kitti_prep.executors, deterministic).
+            builds only: the fault hook of kitti_prep.build.executors, deterministic).
 
     Returns:
         ``{"killed": bool (False: the build finished first), "at": seconds since start,
@@ -53,7 +53,7 @@ def kill_build(command: list[str], out: Path, point: tuple, env: dict, cwd: Path
     """
     kind, arg = point
     if kind == "frame":  # the build SIGKILLs itself at its N-th decoded frame (fault hook)
-        from kitti_prep.executors import FAULT_ENV
+        from kitti_prep.build.executors import FAULT_ENV
 
         marker = out.parent / f".kill-marker-{time.monotonic_ns()}"
         env = {**env, FAULT_ENV: f"{arg}:{marker}"}

@@ -9,12 +9,12 @@ import sys
 import pytest
 
 from .reliability_helpers import cli_args, leftovers, output_files, seed_created
-from kitti_prep import executors
-from kitti_prep.builder import build
+from kitti_prep.build import executors
+from kitti_prep.build.builder import build
 from kitti_prep.cli import main
-from kitti_prep.config import load_pipeline
+from kitti_prep.stages.pipeline_config import load_pipeline
 from kitti_prep.errors import ConfigError, CorruptFileError, TaskError
-from kitti_prep.executors import FAULT_ENV, make_executor, run_tasks
+from kitti_prep.build.executors import FAULT_ENV, make_executor, run_tasks
 
 
 def _config(path):
@@ -122,7 +122,7 @@ def test_run_tasks_worker_killed_without_retries_is_one_clear_line(odo_tree, odo
 
 def test_run_tasks_in_process_retries_a_transient_failure(odo_tree, odo_pipeline, reference,
                                                           monkeypatch, tmp_path):
-    import kitti_prep.tasks as task_module
+    import kitti_prep.build.tasks as task_module
 
     real, calls = task_module.run_task, []
 
@@ -148,7 +148,7 @@ def test_run_tasks_in_process_retries_a_transient_failure(odo_tree, odo_pipeline
 
 def test_run_tasks_does_not_retry_kitti_prep_errors(odo_tree, odo_pipeline, monkeypatch,
                                                     tmp_path):
-    import kitti_prep.tasks as task_module
+    import kitti_prep.build.tasks as task_module
 
     calls = []
 

@@ -135,7 +135,7 @@ def test_build_disk_full_inside_hdf5_is_one_line_not_a_crash(odo_tree, odo_pipel
     out = disk / "out"
     seed_created(reference, out)
     args = cli_args(odo_tree, out, split=odo_pipeline)
-    proc = _cli_with("import kitti_prep.output_folder as of\n"
+    proc = _cli_with("import kitti_prep.build.output_folder as of\n"
                      "of.check_free_space = lambda *a, **k: None", *args)
     assert proc.returncode == 2, proc.stderr  # not 139 (SIGSEGV)
     assert f"no space left on device in output folder {out}" in _one_line(proc.stderr)
@@ -211,7 +211,7 @@ def test_build_second_build_into_the_same_folder_refuses(odo_tree, odo_pipeline,
     (ValueError("unrelated"), None),
 ])
 def test_output_error_names_the_folder_and_the_cause(tmp_path, exc, expected):
-    from kitti_prep.output_folder import output_error
+    from kitti_prep.build.output_folder import output_error
 
     error = output_error(tmp_path, exc)
     if expected is None:
@@ -224,7 +224,7 @@ def test_check_free_space_refuses_with_the_sizes(tmp_path):
     import shutil
 
     from kitti_prep.errors import ShardError
-    from kitti_prep.output_folder import check_free_space
+    from kitti_prep.build.output_folder import check_free_space
 
     free = shutil.disk_usage(tmp_path).free
     check_free_space(tmp_path, need=1000)

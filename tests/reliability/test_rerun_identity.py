@@ -23,7 +23,7 @@ def _drive(n: int) -> str:
 @pytest.fixture
 def pipeline(tmp_path):
     """The raw pipeline with one 6-frame drive per task."""
-    from kitti_prep.config import load_pipeline
+    from kitti_prep.stages.pipeline_config import load_pipeline
 
     path = tmp_path / "raw_small.toml"
     path.write_text(pipeline_toml(load_pipeline("raw").to_dict(), frames_per_shard=6))

@@ -26,8 +26,8 @@ STEPS = 300
 @pytest.fixture(scope="module")
 def drive(tmp_path_factory):
     """One synthetic raw drive of 12 frames (exact ego-motion), built at 64x192."""
-    from kitti_prep.builder import build
-    from kitti_prep.config import load_pipeline
+    from kitti_prep.build.builder import build
+    from kitti_prep.stages.pipeline_config import load_pipeline
     from kitti_prep.synth import generate
 
     root = tmp_path_factory.mktemp("raw")

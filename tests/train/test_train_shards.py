@@ -22,8 +22,8 @@ SIZE = (64, 192)
 @pytest.fixture(scope="session")
 def shards(tmp_path_factory):
     """Two synthetic scene flow 2015 scenes with clean masks, built at 64x192."""
-    from kitti_prep.builder import build
-    from kitti_prep.config import load_pipeline
+    from kitti_prep.build.builder import build
+    from kitti_prep.stages.pipeline_config import load_pipeline
     from kitti_prep.synth import generate
 
     root = tmp_path_factory.mktemp("synth")

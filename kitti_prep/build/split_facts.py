@@ -2,7 +2,8 @@
 
 - :func:`split_info`: the raw split's leakage report, the flow2015_tracking split's pairs, the
   eigen_test split's listed frames that are not there (also :func:`split_warnings`);
-- :func:`split_counts`: how the triplet counts arise from the listed frames (:mod:`kitti_prep.plan`).
+- :func:`split_counts`: how the triplet counts arise from the listed frames
+  (:mod:`kitti_prep.build.counts`).
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from kitti_prep.config import PipelineConfig
+from kitti_prep.stages.pipeline_config import PipelineConfig
 from kitti_prep.sample import SequenceSpec
 
 
@@ -54,9 +55,9 @@ def split_warnings(config: PipelineConfig, root: Path) -> list[str]:
 
 
 def split_counts(config: PipelineConfig, specs: list[SequenceSpec], info: dict) -> dict:
-    """How the build's triplet counts arise from the listed frames (``kitti_prep.plan``);
+    """How the build's triplet counts arise from the listed frames (``kitti_prep.build.counts``);
     ``info`` is :func:`split_info`'s result (its leakage report names the excluded drives)."""
-    from kitti_prep.plan import counts_from_specs
+    from kitti_prep.build.counts import counts_from_specs
 
     leakage = info.get("leakage")
     if leakage:

@@ -1,7 +1,7 @@
 """The named stages of a build: a plain dict from names to factories.
 
 Every factory is called as ``factory(ctx, **params)`` and returns a stage
-(``Iterator[record] -> Iterator[record]``, see :mod:`kitti_prep.pipeline`). The records are
+(``Iterator[record] -> Iterator[record]``, see :mod:`kitti_prep.stages.runner`). The records are
 :class:`~kitti_prep.sample.Frame` up to ``triplets`` and :class:`~kitti_prep.sample.Triplet`
 after it. The usual order is::
 
@@ -24,9 +24,9 @@ import numpy as np
 
 from kitti_prep.errors import ConfigError, KittiPrepError, ShapeError
 from kitti_prep.geometry import invert, resize_image, resize_labels, scale_intrinsics
-from kitti_prep.pipeline import Stage
+from kitti_prep.stages.runner import Stage
 from kitti_prep.sample import Frame, PairMotion, SequenceSpec, StereoCalib, Triplet, frame_key
-from kitti_prep.stage_checks import no_params
+from kitti_prep.stages.checks import no_params
 
 
 @dataclass
@@ -333,8 +333,9 @@ def make_resize_stage(ctx: TaskContext, size: tuple[int, int] = (192, 640)) -> S
 
 def make_depth_gt_stage(ctx: TaskContext, source: str = "velodyne",
                         annotated_root: str | None = None) -> Stage:
-    """Sparse depth of frame t in ``gt/depth_gt`` (off by default; :mod:`kitti_prep.depth_gt`)."""
-    from kitti_prep.depth_gt import make_depth_gt_stage as make
+    """Sparse depth of frame t in ``gt/depth_gt`` (off by default;
+    :mod:`kitti_prep.stages.depth_gt`).""" from kitti_prep.stages.depth_gt import
+    make_depth_gt_stage as make
 
     return make(ctx, source=source, annotated_root=annotated_root)
 

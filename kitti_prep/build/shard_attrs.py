@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from kitti_prep import SCHEMA_VERSION, __version__
-from kitti_prep.config import PipelineConfig
+from kitti_prep.stages.pipeline_config import PipelineConfig
 
 
 def output_size(config: PipelineConfig) -> tuple[int, int]:

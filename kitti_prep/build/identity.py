@@ -56,7 +56,7 @@ def _array(a: Any) -> Any:
 
 
 def task_identity(task: Any, content_hashes: bool = False) -> dict[str, Any]:
-    """The identity of a :class:`kitti_prep.tasks.BuildTask`.
+    """The identity of a :class:`kitti_prep.build.tasks.BuildTask`.
 
     Args:
         task: the task (its ``parts``, ``config_hash``, ``root``, ``masks_sha256``).

@@ -74,8 +74,8 @@ def make_depth_gt_stage(ctx: Any, source: str = "velodyne",
     """The ``depth_gt`` stage (module docstring): ``Iterator[Triplet] -> Iterator[Triplet]``.
 
     Args:
-        ctx: the task's :class:`kitti_prep.stages.TaskContext` (its ``warn`` gets one line per
-            frame without depth).
+        ctx: the task's :class:`kitti_prep.stages.registry.TaskContext` (its ``warn`` gets one line
+            per frame without depth).
         source: ``"velodyne"`` or ``"annotated"``.
         annotated_root: with ``"annotated"``: the folder holding ``train/`` and ``val/``.
 

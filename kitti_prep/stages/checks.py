@@ -1,7 +1,7 @@
 """The ``[[stages]]`` of a pipeline checked at load: names, order and parameter types.
 
-Records are frames up to ``triplets`` and triplets after it (:mod:`kitti_prep.stages`), so a
-stage that needs frames cannot follow ``triplets`` and one that needs triplets cannot precede
+Records are frames up to ``triplets`` and triplets after it (:mod:`kitti_prep.stages.registry`), so
+a stage that needs frames cannot follow ``triplets`` and one that needs triplets cannot precede
 it. Each stage appears at most once; ``decode`` and ``triplets`` are required. Parameters are
 checked the way the stage factories check them, without building a stage.
 """
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from kitti_prep.config_types import bad_value
+from kitti_prep.stages.config_types import bad_value
 from kitti_prep.errors import ConfigError
 
 STAGE_NAMES = ("decode", "egomotion", "triplets", "instances", "depth_gt", "resize")
@@ -98,7 +98,7 @@ def _check_params(where: str, name: str, params: dict) -> None:
 
         _prefixed(where, AlignParams.from_dict, params)
     elif name == "depth_gt":
-        from kitti_prep.depth_gt import SOURCES
+        from kitti_prep.stages.depth_gt import SOURCES
 
         no_params(where, params, ("source", "annotated_root"))
         source = params.get("source", "velodyne")

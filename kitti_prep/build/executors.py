@@ -14,9 +14,9 @@ may start (``admit``) and to clear what a killed attempt left (``discard``):
 - before a task is submitted, ``admit(task, running)`` may refuse it by raising (the build
   checks that its output folder has room for it and for the tasks still running).
 
-The build (:mod:`kitti_prep.builder`) passes :func:`kitti_prep.tasks.run_task`, whose shard is
-renamed into place atomically and which skips a task whose outputs already exist, so a retried
-or resubmitted task never leaves two copies behind and never writes a finished shard again.
+The build (:mod:`kitti_prep.build.builder`) passes :func:`kitti_prep.build.tasks.run_task`, whose
+shard is renamed into place atomically and which skips a task whose outputs already exist, so a
+retried or resubmitted task never leaves two copies behind and never writes a finished shard again.
 
 Fault hook (tests only): with ``KITTI_PREP_FAULT_KILL_WORKER="N:MARKER"`` in the environment,
 the first task to reach its N-th decoded frame while the file MARKER does not exist yet creates

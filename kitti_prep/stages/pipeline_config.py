@@ -149,15 +149,15 @@ def parse_pipeline(data: dict[str, Any], source: str = "<dict>") -> PipelineConf
     """Check a pipeline given as a dict (the parsed TOML); see :func:`load_pipeline`.
 
     Every key is checked for its type and range, and the stages for their order
-    (:mod:`kitti_prep.config_types`, :mod:`kitti_prep.stage_checks`), so that a bad pipeline is
-    refused before anything is written.
+    (:mod:`kitti_prep.stages.config_types`, :mod:`kitti_prep.stages.checks`), so that a bad
+    pipeline is refused before anything is written.
 
     Raises:
         ConfigError: one line naming the key, its value and what is allowed.
     """
-    from kitti_prep.config_types import (bad_value, check_assign, check_reader_options,
+    from kitti_prep.stages.config_types import (bad_value, check_assign, check_reader_options,
                                          check_shards, check_table)
-    from kitti_prep.stage_checks import check_stages
+    from kitti_prep.stages.checks import check_stages
 
     where = f"pipeline {source}"
     _check_keys(data, _TOP_KEYS, where)

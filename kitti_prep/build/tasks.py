@@ -3,8 +3,8 @@ manifest.
 
 A task (:class:`BuildTask`) is plain picklable data, and :func:`run_task` is a module-level
 function of it, so that it runs the same in this process, in a local process pool or on a Dask
-worker (see :mod:`kitti_prep.executors`, which knows only that it calls a function of a task).
-A task whose shard and partial manifest already exist with the right checksum and identity is
+worker (see :mod:`kitti_prep.build.executors`, which knows only that it calls a function of a
+task). A task whose shard and partial manifest already exist with the right checksum and identity is
 returned without work, so a killed build resumes where it stopped.
 """
 
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from kitti_prep.config import PipelineConfig, parse_pipeline
+from kitti_prep.stages.pipeline_config import PipelineConfig, parse_pipeline
 from kitti_prep.errors import KittiPrepError
 from kitti_prep.sample import Frame, SequenceSpec
 
@@ -95,7 +95,7 @@ def reuse_result(task: BuildTask, identity: dict[str, Any],
                  warn: Callable[[str], None] | None) -> TaskResult | None:
     """The finished result of ``task`` if its shard and partial manifest are complete and were
     made from the same inputs (``identity``); a stale one is named in a ``warn`` line."""
-    from kitti_prep.identity import identity_changes
+    from kitti_prep.build.identity import identity_changes
     from kitti_prep.shards import Manifest, sha256_file
 
     out = Path(task.out)
@@ -160,7 +160,7 @@ def run_task(task: BuildTask, warn: Callable[[str], None] | None = None,
     Raises:
         ShardError: the output folder is full, read-only or forbidden (one line naming it).
     """
-    from kitti_prep.output_folder import output_error
+    from kitti_prep.build.output_folder import output_error
 
     try:
         return _run_task(task, warn, on_frame)
@@ -175,9 +175,9 @@ def _run_task(task: BuildTask, warn: Callable[[str], None] | None,
               on_frame: Callable[[], None] | None) -> TaskResult:
     import cv2
 
-    from kitti_prep.identity import task_identity
-    from kitti_prep.pipeline import StageTimer, run
-    from kitti_prep.stages import TaskContext, make_stages
+    from kitti_prep.build.identity import task_identity
+    from kitti_prep.stages.runner import StageTimer, run
+    from kitti_prep.stages.registry import TaskContext, make_stages
 
     cv2.setNumThreads(1)
     identity = task_identity(task, task.content_hashes)
@@ -213,8 +213,8 @@ def _write_shard(task: BuildTask, config: PipelineConfig, records: Iterator, tim
     """
     import numpy as np
 
-    from kitti_prep.egomotion_stats import EgoMotionStats
-    from kitti_prep.shard_attrs import egomotion_source, output_size, shard_attributes
+    from kitti_prep.build.egomotion_stats import EgoMotionStats
+    from kitti_prep.build.shard_attrs import egomotion_source, output_size, shard_attributes
     from kitti_prep.shards import ShardWriter
 
     stats = EgoMotionStats(vs_gt=egomotion_source(config) != "gt")
@@ -237,7 +237,7 @@ def _write_shard(task: BuildTask, config: PipelineConfig, records: Iterator, tim
 def _partial_manifest(task: BuildTask, config: PipelineConfig, ctx: Any, timer: Any, info: Any,
                       stats: Any, identity: dict[str, Any], facts: dict[str, Any]) -> Any:
     """The task's partial :class:`kitti_prep.shards.Manifest` (one shard)."""
-    from kitti_prep.shard_attrs import egomotion_source
+    from kitti_prep.build.shard_attrs import egomotion_source
     from kitti_prep.shards import Manifest, ShardEntry
 
     return Manifest(

@@ -92,7 +92,7 @@ def estimate_task_bytes(task: Any, bytes_per_frame: float | None = None) -> int:
     """Upper estimate of the shard a task writes, bytes.
 
     Args:
-        task: a :class:`kitti_prep.tasks.BuildTask`.
+        task: a :class:`kitti_prep.build.tasks.BuildTask`.
         bytes_per_frame: measured from earlier shards of the same build; None uses the
             uncompressed size of a stored stereo pair (2 x H x W x 3 at the resize size) plus
             native ground truth (about 20 bytes a pixel) for frames that have it.
@@ -301,7 +301,7 @@ def check_previous(out: Path, config_hash: str, overwrite: bool,
         ConfigError: ``out`` holds a build of another configuration; the message names the
             settings that differ where the earlier build recorded its config.
     """
-    from kitti_prep.identity import config_changes
+    from kitti_prep.build.identity import config_changes
     from kitti_prep.shards import Manifest
 
     old = sorted(out.glob("shard-*.h5")) + sorted(out.glob("shard-*.json")) + \

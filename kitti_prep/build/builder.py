@@ -2,12 +2,12 @@
 reachable as ``kitti_prep.build``).
 
 A build lists the split's sequences (after a preflight of the whole tree) and cuts them into
-tasks (:mod:`kitti_prep.planning`), runs each task's stages and writes one shard per task
-(:mod:`kitti_prep.tasks`), then merges the per-task manifests into ``manifest.json`` with the
-split's facts (:mod:`kitti_prep.split_facts`, :mod:`kitti_prep.subsets`). Tasks share nothing
-but the read-only input tree, so they run the same in this process, in a local process pool
+tasks (:mod:`kitti_prep.build.planning`), runs each task's stages and writes one shard per task
+(:mod:`kitti_prep.build.tasks`), then merges the per-task manifests into ``manifest.json`` with the
+split's facts (:mod:`kitti_prep.build.split_facts`, :mod:`kitti_prep.build.subsets`). Tasks share
+nothing but the read-only input tree, so they run the same in this process, in a local process pool
 (``workers > 1``) or on any ``concurrent.futures`` executor (e.g. a Dask client's; see
-:mod:`kitti_prep.executors`). A task whose shard and partial manifest already exist with the
+:mod:`kitti_prep.build.executors`). A task whose shard and partial manifest already exist with the
 right checksum and config is skipped, so a killed build resumes where it stopped.
 """
 
@@ -20,9 +20,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from kitti_prep.config import PipelineConfig, check_pipeline, load_pipeline
+from kitti_prep.stages.pipeline_config import PipelineConfig, check_pipeline, load_pipeline
 from kitti_prep.errors import ConfigError, DataLayoutError
-from kitti_prep.planning import check_gt_poses, default_root, list_sequences, plan_tasks
+from kitti_prep.build.planning import check_gt_poses, default_root, list_sequences, plan_tasks
 from kitti_prep.sample import SequenceSpec
 
 
@@ -61,8 +61,8 @@ def build(config: PipelineConfig | str | Path, root: str | Path | None = None,
     """Build the shards of a split.
 
     A rerun into the same folder reuses a finished shard only when its task's identity (see
-    :mod:`kitti_prep.identity`: split root, input files, masks file, config, schema version) is
-    unchanged, rebuilds the others, and removes shards the new plan no longer has; so the folder
+    :mod:`kitti_prep.build.identity`: split root, input files, masks file, config, schema version)
+    is unchanged, rebuilds the others, and removes shards the new plan no longer has; so the folder
     ends up as a fresh build of the current inputs would make it.
 
     Args:
@@ -91,8 +91,8 @@ def build(config: PipelineConfig | str | Path, root: str | Path | None = None,
             ``if __name__ == "__main__":``; OutputLockedError: another
             build holds ``out``; ShardError: ``out`` is a file, full, read-only or forbidden.
     """
-    from kitti_prep.executors import check_not_reentered
-    from kitti_prep.output_folder import OutputLock, check_output_path, output_error
+    from kitti_prep.build.executors import check_not_reentered
+    from kitti_prep.build.output_folder import OutputLock, check_output_path, output_error
 
     check_not_reentered("build()")
     t0 = time.perf_counter()
@@ -181,7 +181,7 @@ def _sequences(config: PipelineConfig, root: Path, max_sequences: int | None,
         raise DataLayoutError(f"no sequences found under {root} for split {config.name}")
     check_gt_poses(config, specs)
     if warn is not None:
-        from kitti_prep.split_facts import split_warnings
+        from kitti_prep.build.split_facts import split_warnings
 
         for line in split_warnings(config, root):
             warn(line)
@@ -196,9 +196,9 @@ def _tasks(config: PipelineConfig, specs: list[SequenceSpec], root: Path, out: P
            masks: str | Path | None, masks_sha256: str | None, overwrite: bool,
            hash_inputs: bool) -> list:
     """Check the output folder against an earlier build, clear what the plan no longer has,
-    and return the build's :class:`~kitti_prep.tasks.BuildTask` list."""
-    from kitti_prep.output_folder import check_previous, created_stamp, remove_stale
-    from kitti_prep.tasks import BuildTask
+    and return the build's :class:`~kitti_prep.build.tasks.BuildTask` list."""
+    from kitti_prep.build.output_folder import check_previous, created_stamp, remove_stale
+    from kitti_prep.build.tasks import BuildTask
 
     config_hash = config.hash()
     check_previous(out, config_hash, overwrite, config.to_dict())
@@ -213,10 +213,11 @@ def _tasks(config: PipelineConfig, specs: list[SequenceSpec], root: Path, out: P
 
 def _run(tasks: list, workers: int, executor: cf.Executor | None, retries: int, progress: bool,
          warn: Callable[[str], None] | None) -> list:
-    """Run the tasks (:func:`kitti_prep.executors.run_tasks`) with the output-folder hooks."""
-    from kitti_prep import tasks as task_module
-    from kitti_prep.executors import run_tasks
-    from kitti_prep.output_folder import check_task_space, remove_temporaries
+    """Run the tasks (:func:`kitti_prep.build.executors.run_tasks`) with the output-folder
+    hooks."""
+    from kitti_prep.build import tasks as task_module
+    from kitti_prep.build.executors import run_tasks
+    from kitti_prep.build.output_folder import check_task_space, remove_temporaries
 
     def warn_skips(result: Any) -> None:  # a remote task could not call warn itself
         if warn and not result.reused:
@@ -233,11 +234,11 @@ def _write_manifest(config: PipelineConfig, specs: list[SequenceSpec], root: Pat
                     t0: float) -> tuple[Any, Path]:
     """Merge the tasks' partial manifests with the split's facts into ``manifest.json``; write
     ``timings.json``. Returns the manifest and its path."""
-    from kitti_prep.identity import identity_digest
-    from kitti_prep.output_folder import write_timings
+    from kitti_prep.build.identity import identity_digest
+    from kitti_prep.build.output_folder import write_timings
     from kitti_prep.shards import Manifest, folder_egomotion_quality, merge
-    from kitti_prep.split_facts import split_counts, split_info
-    from kitti_prep.subsets import assign_subset
+    from kitti_prep.build.split_facts import split_counts, split_info
+    from kitti_prep.build.subsets import assign_subset
 
     partials = [Manifest.from_dict(r.partial, where=f"task {r.index}") for r in results]
     files = [e.file for p in partials for e in p.shards]

@@ -3,7 +3,7 @@
 Each check raises one :class:`ConfigError` naming the key, its value and what is allowed, so a
 wrong type never reaches the build (where it would fail as a ``TypeError`` after the output
 folder was taken). The stages' own parameters and their order are checked in
-:mod:`kitti_prep.stage_checks`.
+:mod:`kitti_prep.stages.checks`.
 """
 
 from __future__ import annotations

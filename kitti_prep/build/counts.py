@@ -13,6 +13,8 @@ its frame numbers:
 :func:`plan_counts` does it for a mapping of sequence names to frame numbers;
 :func:`read_drive_lengths` reads such a mapping from a file (``kitti-prep plan --drive-lengths``);
 :func:`counts_from_specs` for a build's listed sequences (``manifest.json`` ``info.counts``).
+They are rendered as text by :func:`kitti_prep.shards.manifest.format_counts`, where the
+manifest's readers find it too.
 A build can lose more than planned: frames that fail to decode (``skipped`` in the manifest).
 """
 
@@ -25,8 +27,7 @@ from pathlib import Path
 
 from kitti_prep.errors import CorruptFileError, DataLayoutError
 
-__all__ = ["counts_from_specs", "format_counts", "plan_counts", "plan_from_file",
-           "read_drive_lengths"]
+__all__ = ["counts_from_specs", "plan_counts", "plan_from_file", "read_drive_lengths"]
 
 _DATE_DRIVE = re.compile(r"(?:(?P<date>\d{4}_\d{2}_\d{2})/)?(?P<name>[\w.-]+)")
 
@@ -139,7 +140,7 @@ def plan_counts(sequences: Mapping[str, Iterable[int]], *, val_fraction: float, 
         ``triplets``, ``train`` / ``val`` (``{"groups", "sequences", "triplets"}``),
         ``assign`` (val_fraction, seed).
     """
-    from kitti_prep.subsets import assign_subset
+    from kitti_prep.build.subsets import assign_subset
 
     groups = groups or {}
     centres = centres or {}
@@ -230,26 +231,3 @@ def counts_from_specs(config, specs, excluded: Mapping[str, int] | None = None,
                        centres={s.sequence: s.triplet_centres for s in specs},
                        excluded=excluded, split=config.name, exclusion=exclusion,
                        lone=[s.sequence for s in specs if s.lone_centres])
-
-
-def format_counts(c: dict) -> str:
-    """Render :func:`plan_counts`'s dict as lines of text."""
-    ex = c["excluded"]
-    lines = ["how the counts arise" + (f" (from {c['source']})" if c.get("source") else "")]
-    if ex["sequences"]:
-        lines.append(f"  excluded             {ex['sequences']} sequences, {ex['frames']} frames: "
-                     f"{ex['reason']}")
-    lines += [
-        f"  read                 {c['sequences_read']} sequences, {c['frames_read']} frames",
-        f"  lost at ends         {c['lost_at_ends']} frames (first and last of each sequence)",
-        f"  lost at gaps         {c['lost_at_gaps']} frames (next to a missing frame number)",
-        f"  triplets             {c['triplets']}",
-    ]
-    a = c["assign"]
-    for name in ("train", "val"):
-        s = c[name]
-        lines.append(f"    {name:<5}              {s['triplets']} triplets, {s['groups']} groups "
-                     f"({s['sequences']} sequences)")
-    lines.append(f"  train/val            by group, val_fraction {a['val_fraction']}, "
-                 f"seed {a['seed']}")
-    return "\n".join(lines)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from kitti_prep.config import PipelineConfig
+from kitti_prep.stages.pipeline_config import PipelineConfig
 from kitti_prep.errors import ConfigError, DataLayoutError
 from kitti_prep.sample import SequenceSpec
 
