@@ -155,8 +155,8 @@ def parse_pipeline(data: dict[str, Any], source: str = "<dict>") -> PipelineConf
     Raises:
         ConfigError: one line naming the key, its value and what is allowed.
     """
-    from kitti_prep.stages.config_types import (bad_value, check_assign, check_reader_options,
-                                         check_shards, check_table)
+    from kitti_prep.stages.config_types import (bad_value, check_assign,
+                                                check_reader_options, check_shards, check_table)
     from kitti_prep.stages.checks import check_stages
 
     where = f"pipeline {source}"

@@ -334,8 +334,8 @@ def make_resize_stage(ctx: TaskContext, size: tuple[int, int] = (192, 640)) -> S
 def make_depth_gt_stage(ctx: TaskContext, source: str = "velodyne",
                         annotated_root: str | None = None) -> Stage:
     """Sparse depth of frame t in ``gt/depth_gt`` (off by default;
-    :mod:`kitti_prep.stages.depth_gt`).""" from kitti_prep.stages.depth_gt import
-    make_depth_gt_stage as make
+    :mod:`kitti_prep.stages.depth_gt`)."""
+    from kitti_prep.stages.depth_gt import make_depth_gt_stage as make
 
     return make(ctx, source=source, annotated_root=annotated_root)
 
