@@ -7,7 +7,9 @@ each is imported from its module on first use, so importing the package stays li
 Modules (only :mod:`~kitti_prep.instances.maskrcnn` needs torch):
 
 * :mod:`~kitti_prep.instances.coco`: :class:`~kitti_prep.instances.coco.MaskIndex` (read any
-  Mask R-CNN's COCO JSON), :func:`~kitti_prep.instances.coco.write_coco`.
+  Mask R-CNN's COCO JSON, index it by image), from :mod:`~kitti_prep.instances.coco_parse` (the
+  file, its images, categories and keep rules) and :mod:`~kitti_prep.instances.segmentation`
+  (RLE and polygons to masks and back); :func:`~kitti_prep.instances.coco_write.write_coco`.
 * :mod:`~kitti_prep.instances.align`: :func:`~kitti_prep.instances.align.align_triplet`, with the
   thresholds in :class:`~kitti_prep.instances.params.AlignParams`.
 * :mod:`~kitti_prep.instances.predict`: candidates from predicted motion (fast and partly hidden
@@ -23,11 +25,11 @@ from kitti_prep.lazy import lazy_exports
 
 _EXPORTS = {
     "MaskIndex": "kitti_prep.instances.coco",
-    "write_coco": "kitti_prep.instances.coco",
-    "encode_mask": "kitti_prep.instances.coco",
-    "decode_segmentation": "kitti_prep.instances.coco",
+    "write_coco": "kitti_prep.instances.coco_write",
+    "encode_mask": "kitti_prep.instances.segmentation",
+    "decode_segmentation": "kitti_prep.instances.segmentation",
     "check_masks_file": "kitti_prep.instances.coco",
-    "COCO_NAMES": "kitti_prep.instances.coco",
+    "COCO_NAMES": "kitti_prep.instances.coco_parse",
     "AlignParams": "kitti_prep.instances.params",
     "align_triplet": "kitti_prep.instances.align",
     "make_align_stage": "kitti_prep.instances.stage",

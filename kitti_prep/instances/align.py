@@ -39,6 +39,12 @@ The rule (docs/conventions.md, Instances), in order:
 
 Output ids are 1..M, ordered by mask area at t (largest first); where masks of one frame overlap
 the smaller id (the larger object, usually the nearer one) owns the pixel.
+
+One module on purpose: every private function here is a step of :func:`align_triplet` (filter,
+rotation-compensated warp into t, IoU assignment, direction check, painting) over the same
+private ``_Inst`` records; apart, the steps would share that record type and nothing else uses
+them. The thresholds are :mod:`kitti_prep.instances.params`, the candidates from predicted motion
+:mod:`kitti_prep.instances.predict`, the occlusion rule :mod:`kitti_prep.instances.occlusion`.
 """
 
 from __future__ import annotations

@@ -23,7 +23,8 @@ from kitti_prep.errors import (
     MaskError,
     TorchMissingError,
 )
-from kitti_prep.instances.coco import encode_mask, write_coco
+from kitti_prep.instances.coco_write import write_coco
+from kitti_prep.instances.segmentation import encode_mask
 
 __all__ = ["load_maskrcnn", "segment_images", "segment_to_coco"]
 
@@ -106,7 +107,7 @@ def segment_images(model, items: Sequence[tuple[str, str]], *, batch: int = 2,
         progress: show a tqdm bar on stderr.
 
     Returns:
-        ``(images, detections)`` for :func:`kitti_prep.instances.coco.write_coco`: image dicts
+        ``(images, detections)`` for :func:`kitti_prep.instances.coco_write.write_coco`: image dicts
         (``id`` 1.., ``file_name``, ``height``, ``width``) and detections with RLE segmentations
         at each image's native size.
 

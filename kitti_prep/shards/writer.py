@@ -14,6 +14,10 @@ renamed onto ``<name>`` only when the ``with`` block ends without an exception; 
 temporary file is removed and nothing is left behind. Rows are appended one at a time to resizable datasets, so memory does not
 grow with the shard. The same input gives a byte-identical file: no wall-clock time is written
 (``created`` comes from the caller) and object time stamps are off.
+
+One module on purpose: it is the one class that writes a shard, and its parts (the datasets it
+creates, the row appends, the atomic close) share the open file's state. The layout it writes
+is :mod:`kitti_prep.shards.schema`; reading is :mod:`kitti_prep.shards.reader`.
 """
 
 from __future__ import annotations

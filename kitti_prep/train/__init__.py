@@ -3,8 +3,11 @@ Dai et al., "Self-supervised Object Motion and Depth Estimation from Video", tra
 
 - :class:`TripletDataset` (data.py): shards as tensors, flips that keep the geometry, colour jitter.
 - :class:`DepthNet` (depth_net.py, resnet.py), :class:`ObjMotionNet` (objmotion_net.py).
-- warp.py (view synthesis), losses.py (L_p, L_lrp, L_disp, L_gc), objective.py (per stage).
-- :func:`train` (loop.py: checkpoints, resume, CSV log), :func:`predict` (predict.py: preds.h5).
+- warp.py (view synthesis), losses.py (the per-pixel losses); one step's forward pass in
+  objective.py, from depth_pass.py (Depth-net's pass), instance_input.py (ObjMotion-net's input),
+  loss_terms.py (L_p, L_lrp, L_disp, L_lr, L_hint, L_gc) and loss_weights.py (each stage's).
+- :func:`train` (loop.py: checkpoints, resume, CSV log) with :class:`TrainConfig` and
+  :class:`ModelConfig` (run_config.py), :func:`predict` (predict.py: preds.h5).
 
 Usage::
 
@@ -33,10 +36,12 @@ except ModuleNotFoundError as exc:  # a broken torch install keeps its own error
 
 from kitti_prep.train.data import FLIPS, StepSampler, TripletDataset, color_augment, flip_sample
 from kitti_prep.train.depth_net import DepthNet, disparity_to_depth
-from kitti_prep.train.loop import ModelConfig, TrainConfig, TrainResult, load_networks, train
-from kitti_prep.train.objective import LOSS_TERMS, STAGES, forward_losses, stage_weights
+from kitti_prep.train.loop import load_networks, train
+from kitti_prep.train.loss_weights import LOSS_TERMS, STAGES, stage_weights
+from kitti_prep.train.objective import forward_losses
 from kitti_prep.train.objmotion_net import ObjMotionNet, motion_to_matrix, object_motion
 from kitti_prep.train.predict import PRED_DATASETS, PredictReport, predict
+from kitti_prep.train.run_config import ModelConfig, TrainConfig, TrainResult
 
 __all__ = [
     "FLIPS",

@@ -29,7 +29,7 @@ weights on the extra channel start random, so they carry no coarse-to-fine prior
 
 Two maps (``disparity_maps=2``, monodepth's choice): from the left image alone the net predicts
 the left *and* the right image's disparity, so that the stereo loss can reconstruct both views
-and tie them with a left-right consistency term (:func:`kitti_prep.train.objective.stereo_terms`).
+and tie them with a left-right consistency term (:func:`kitti_prep.train.loss_terms.stereo_terms`).
 Predictions use the left map; the right one exists for the loss.
 """
 

@@ -15,7 +15,7 @@ beside the image channels.
 Two inputs (``input_mode``): ``"crop"`` (default) is the masked triplet cropped to the box
 around the instance's three masks and resampled to :data:`CROP_SIZE`, with two more channels,
 the viewing ray ``((u - cx) / fx, (v - cy) / fy)`` of every crop pixel, so the crop still says
-where the object is and how large it looks (:func:`kitti_prep.train.objective.instance_crops`);
+where the object is and how large it looks (:func:`kitti_prep.train.instance_input.instance_crops`);
 ``"full"`` is the paper's whole masked image. A KITTI car covers well under 1 % of a 96x320
 image, and in the whole image seven strided layers average it away; in the crop it fills the
 input. The convolutions start with He-normal weights (fan-in, ReLU gain) and zero biases:

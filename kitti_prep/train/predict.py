@@ -49,7 +49,7 @@ import torch.nn.functional as F
 
 from kitti_prep.errors import ConfigError
 from kitti_prep.geometry import resize_labels
-from kitti_prep.train.objective import objmotion_input, select_instances
+from kitti_prep.train.instance_input import objmotion_input, select_instances
 from kitti_prep.train.objmotion_net import matrix_to_motion, motion_to_matrix, pseudo_motion
 
 OBJECT_MOTION_NONE = "none (a depth-stage checkpoint: instances move with the ego-motion)"

@@ -50,7 +50,8 @@ def target_errors(dataset, depth_net, gt_root: Path, samples: int) -> dict[str, 
 
     from kitti_prep.geometry import backproject
     from kitti_prep.synth.groundtruth import SequenceGT
-    from kitti_prep.train.objective import run_depth_net, to_float_images
+    from kitti_prep.train.data import to_float_images
+    from kitti_prep.train.depth_pass import run_depth_net
 
     out: dict[str, list[float]] = {"own_motion_m": []}
     step = max(1, len(dataset) // samples)

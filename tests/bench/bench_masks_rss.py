@@ -53,7 +53,7 @@ def _tree(root: Path, frames: int) -> list[str]:
 def _rles(n: int, seed: int) -> list[dict]:
     import numpy as np
 
-    from kitti_prep.instances.coco import encode_mask
+    from kitti_prep.instances.segmentation import encode_mask
 
     rng = np.random.default_rng(seed)
     out = []

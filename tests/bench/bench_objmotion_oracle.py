@@ -80,6 +80,8 @@ def install_oracle() -> None:
     import torch.nn.functional as F
 
     from kitti_prep.train import loop, objective
+    from kitti_prep.train.depth_net import SCALES, disparity_to_depth
+    from kitti_prep.train.depth_pass import DepthPass
 
     current = {}
     forward = objective.forward_losses
@@ -99,13 +101,13 @@ def install_oracle() -> None:
             raise ValueError("the oracle's depth is not mirrored: train without flips")
         frac = (fx * base / wid).view(-1, 1, 1, 1) / depth  # disparity, fraction of the width
         disp, disp_px, depths = [], [], []
-        for s in objective.SCALES:
+        for s in SCALES:
             d = frac if s == 0 else F.interpolate(frac, size=(h >> s, w >> s), mode="area")
             disp.append(d)
             disp_px.append(d * wid.view(-1, 1, 1, 1) / 2**s)
-            depths.append(objective.disparity_to_depth(d, fx, base, wid))
+            depths.append(disparity_to_depth(d, fx, base, wid))
         with torch.no_grad():
-            return objective.DepthPass(list(frames), disp, disp_px, depths)
+            return DepthPass(list(frames), disp, disp_px, depths)
 
     loop.forward_losses = forward_with_exact_depth
     objective.run_depth_net = exact_depth_pass
@@ -134,7 +136,8 @@ def features(obj_net, data, samples: int) -> dict:
     import torch
     from torch.utils.data import default_collate
 
-    from kitti_prep.train.objective import objmotion_input, select_instances, to_float_images
+    from kitti_prep.train.data import to_float_images
+    from kitti_prep.train.instance_input import objmotion_input, select_instances
     from kitti_prep.train.objmotion_net import EGO_CHANNELS, matrix_to_motion
 
     pooled, shares = [], []

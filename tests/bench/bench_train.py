@@ -41,7 +41,7 @@ def bench_stage(shards: Path, stage: str, encoder: str, steps: int, device: str)
     from kitti_prep.train import ModelConfig, TrainConfig, TripletDataset, forward_losses
     from kitti_prep.train.data import StepSampler
     from kitti_prep.train.loop import build_optimizer
-    from kitti_prep.train.objective import stage_weights
+    from kitti_prep.train.loss_weights import stage_weights
 
     torch.manual_seed(0)
     cfg = TrainConfig(stage=stage, steps=steps + 1, batch=2, device=device,

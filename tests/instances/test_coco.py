@@ -11,7 +11,9 @@ import pytest
 from pycocotools.coco import COCO
 
 from kitti_prep.errors import MaskError
-from kitti_prep.instances.coco import MaskIndex, decode_segmentation, encode_mask, write_coco
+from kitti_prep.instances.coco import MaskIndex
+from kitti_prep.instances.coco_write import write_coco
+from kitti_prep.instances.segmentation import decode_segmentation, encode_mask
 
 
 def _vector_mask() -> np.ndarray:

@@ -9,7 +9,9 @@ import pytest
 
 from kitti_prep.errors import MaskError
 from kitti_prep.instances import json_stream
-from kitti_prep.instances.coco import MaskIndex, coco_category_ids, encode_mask
+from kitti_prep.instances.coco import MaskIndex
+from kitti_prep.instances.coco_parse import coco_category_ids
+from kitti_prep.instances.segmentation import encode_mask
 
 
 def _mask(hw=(6, 8), box=(1, 4, 2, 6)):

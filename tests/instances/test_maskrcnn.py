@@ -14,7 +14,7 @@ pytest.importorskip("torchvision", reason="needs the [maskrcnn] extra: pip insta
 
 from kitti_prep.cli import main  # noqa: E402
 from kitti_prep.errors import ConfigError, DataLayoutError, MaskError  # noqa: E402
-from kitti_prep.instances.coco import MaskIndex  # noqa: E402
+from kitti_prep.instances.coco import MaskIndex
 from kitti_prep.io.calib import write_calib_file  # noqa: E402
 from kitti_prep.io.images import write_png  # noqa: E402
 

@@ -98,7 +98,7 @@ def write_masks(path: Path, root: Path, hw=(40, 120), declared_hw=None, bad=None
 
     import numpy as np
 
-    from kitti_prep.instances.coco import encode_mask
+    from kitti_prep.instances.segmentation import encode_mask
 
     files = sorted(p.relative_to(root).as_posix() for p in root.rglob("*.png")
                    if p.parent.name in ("image_0", "image_2", "data") and

@@ -182,7 +182,7 @@ def test_bad_input_odometry_times_going_backwards_names_file(tmp_path, capsys):
 
 
 def test_bad_input_masks_rle_of_wrong_size_names_json_and_image(raw_tree, tmp_path, capsys):
-    from kitti_prep.instances.coco import encode_mask
+    from kitti_prep.instances.segmentation import encode_mask
 
     name = "2011_09_26/" + DRIVE + "/image_02/data/0000000002.png"
     masks = write_masks(tmp_path / "masks.json", raw_tree,

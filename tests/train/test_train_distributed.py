@@ -12,7 +12,8 @@ from kitti_prep.errors import ConfigError
 from kitti_prep.train.checkpoint import load_checkpoint
 from kitti_prep.train.data import StepSampler
 from kitti_prep.train.distributed import Context, GlobalBatchNorm2d, RankSampler, sync_batchnorm
-from kitti_prep.train.loop import ModelConfig, TrainConfig, train
+from kitti_prep.train.loop import train
+from kitti_prep.train.run_config import ModelConfig, TrainConfig
 from .train_scene import SceneDataset
 
 TINY = ModelConfig("resnet18", base_width=8, obj_width=4)

@@ -7,7 +7,8 @@ from torch import nn
 from kitti_prep.errors import ConfigError
 from kitti_prep.train.checkpoint import load_checkpoint
 from kitti_prep.train.ema import WeightAverage, warmed_decay
-from kitti_prep.train.loop import ModelConfig, TrainConfig, load_networks, train
+from kitti_prep.train.loop import load_networks, train
+from kitti_prep.train.run_config import ModelConfig, TrainConfig
 from .train_scene import SceneDataset
 
 TINY = ModelConfig("resnet18", base_width=4, obj_width=4)

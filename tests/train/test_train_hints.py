@@ -8,7 +8,7 @@ from kitti_prep.errors import ConfigError, ShapeError
 from kitti_prep.train.data import flip_sample
 from kitti_prep.train.hints import sgbm_disparity, stereo_hints
 from kitti_prep.train.losses import hint_loss, stereo_error
-from kitti_prep.train.objective import stage_weights
+from kitti_prep.train.loss_weights import stage_weights
 
 
 def _textured_pair(shift: int, h: int = 48, w: int = 160, seed: int = 0):

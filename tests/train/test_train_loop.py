@@ -8,8 +8,8 @@ import torch
 
 from kitti_prep.errors import CheckpointError, ConfigError
 from kitti_prep.train.checkpoint import load_checkpoint
-from kitti_prep.train.loop import (CSV_COLUMNS, ModelConfig, TrainConfig, learning_rate_factor,
-                                     load_networks, train)
+from kitti_prep.train.loop import CSV_COLUMNS, learning_rate_factor, load_networks, train
+from kitti_prep.train.run_config import ModelConfig, TrainConfig
 from .train_scene import SceneDataset
 
 TINY = ModelConfig("resnet18", base_width=4, obj_width=4)

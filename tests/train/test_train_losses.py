@@ -281,7 +281,7 @@ def test_median_centre_ignores_mask_pixels_on_the_background():
 
 def test_geometric_term_rejects_an_unknown_centre():
     from kitti_prep.errors import ConfigError
-    from kitti_prep.train.objective import geometric_term
+    from kitti_prep.train.loss_terms import geometric_term
 
     with pytest.raises(ConfigError, match="unknown gc_centre 'mode'; valid: mean, median"):
         geometric_term(None, None, None, None, None, None, centre="mode")

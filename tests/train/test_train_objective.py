@@ -4,9 +4,12 @@ import pytest
 import torch
 
 from kitti_prep.errors import ConfigError
-from kitti_prep.train.loop import ModelConfig, TrainConfig, train
-from kitti_prep.train.objective import (CROP_MARGIN, CROP_MIN_PX, forward_losses, instance_boxes,
-                                        instance_crops, select_instances, stage_weights)
+from kitti_prep.train.loop import train
+from kitti_prep.train.run_config import ModelConfig, TrainConfig
+from kitti_prep.train.instance_input import (CROP_MARGIN, CROP_MIN_PX, instance_boxes,
+                                             instance_crops, select_instances)
+from kitti_prep.train.loss_weights import stage_weights
+from kitti_prep.train.objective import forward_losses
 from .train_scene import SceneDataset, make_batch
 
 TINY = ModelConfig("resnet18", base_width=8, obj_width=4)
@@ -259,7 +262,8 @@ def test_instance_depth_joint_lets_l_gc_train_depth_net(batch):
 def test_photometric_term_detaches_the_depth_of_dynamic_pixels_only_when_asked(detach):
     """Every pixel dynamic: detached, no gradient reaches the depth; joint, it does."""
     from kitti_prep.train.depth_net import SCALES
-    from kitti_prep.train.objective import DepthPass, photometric_term
+    from kitti_prep.train.depth_pass import DepthPass
+    from kitti_prep.train.loss_terms import photometric_term
 
     torch.manual_seed(0)
     b, h, w = 1, 16, 32
