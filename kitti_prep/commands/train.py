@@ -74,9 +74,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="how the stereo loss (L_lrp's left view) and L_hint average the "
                         "instance pixels: with the rest of the image (default, monodepth's) or "
                         "in a mean of their own beside the rest's, as L_p does")
-    p.add_argument("--instance-depth", choices=("detached", "joint"), default="detached",
+    p.add_argument("--instance-depth", choices=("detached", "joint", "photometric"),
+                   default="detached",
                    help="joint stage: whether L_p and L_gc train Depth-net on instance pixels "
-                        "('joint', the paper's) or only ObjMotion-net ('detached', default)")
+                        "('joint', the paper's), L_p only ('photometric') or only "
+                        "ObjMotion-net ('detached', default)")
     p.add_argument("--min-reprojection", action="store_true",
                    help="L_p with monodepth2's per-pixel minimum over the two source frames "
                         "and auto-masking of static pixels (default: the mean, the paper's)")

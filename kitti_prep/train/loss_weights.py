@@ -32,7 +32,7 @@ PRETRAIN_LAMBDA_DISP = 0.5
 INSTANCE_STEREO = ("pooled", "separate")
 
 
-INSTANCE_DEPTH = ("detached", "joint")
+INSTANCE_DEPTH = ("detached", "joint", "photometric")
 
 
 @dataclass
@@ -71,7 +71,9 @@ class LossWeights:
             static pixels (a swapped sample has no instances and counts one mean).
         instance_depth: whether ``L_p`` and ``L_gc`` train Depth-net on instance pixels:
             ``"detached"`` (their depth is detached there; ObjMotion-net alone learns from
-            them) or ``"joint"`` (the paper's: depth and object motion learn together).
+            them), ``"joint"`` (the paper's: depth and object motion learn together through
+            both) or ``"photometric"`` (``L_p`` trains depth there, ``L_gc``'s depths stay
+            detached, so ``L_gc`` cannot shrink or grow the objects to fit the motion).
         min_reprojection: ``L_p`` with monodepth2's per-pixel minimum over the sources and
             auto-masking of static pixels (:func:`~kitti_prep.train.losses.photometric_loss`)
             instead of the mean over the sources.

@@ -138,11 +138,12 @@ def forward_losses(batch: dict, depth_net: DepthNet, obj_net: ObjMotionNet | Non
         dynamic = dynamic_id[torch.arange(b, device=left.device)[:, None], lab_t.reshape(b, -1)]
         dynamic = dynamic.view(b, 1, h, w)
         ego_ok = batch["vo_ok"].to(device).bool() if weights.use_vo_ok else None
-        joint_depth = weights.instance_depth == "joint" and stage == "joint"
+        p_depth = stage == "joint" and weights.instance_depth in ("joint", "photometric")
+        gc_depth = stage == "joint" and weights.instance_depth == "joint"
         terms.update(photometric_term(left, dp, K, T_ego, table, lab_t, dynamic, ego_ok,
-                                      weights.alpha, not joint_depth, weights.min_reprojection))
+                                      weights.alpha, not p_depth, weights.min_reprojection))
         terms["L_gc"] = (geometric_term(dp, K, labels, pseudo, bi, ii, weights.gc_centre,
-                                        not joint_depth) if len(bi) else left.new_zeros(()))
+                                        not gc_depth) if len(bi) else left.new_zeros(()))
 
     total = left.new_zeros(())
     for name, lam in (("L_p", weights.lambda_p), ("L_lrp", weights.lambda_lrp),

@@ -562,7 +562,7 @@ def main(argv=None) -> int:
     ap.add_argument("--instance-stereo", choices=("pooled", "separate"),
                     help="train --instance-stereo in every stage (default: the trainer's, "
                          "pooled)")
-    ap.add_argument("--instance-depth", choices=("detached", "joint"),
+    ap.add_argument("--instance-depth", choices=("detached", "joint", "photometric"),
                     help="train --instance-depth in the joint stages (default: the trainer's, "
                          "detached)")
     ap.add_argument("--min-reprojection", action="store_true", default=None,

@@ -249,13 +249,35 @@ def test_instance_crops_resample_the_box_and_give_each_pixel_its_ray():
     assert float(x[0, :9, :, 0].abs().max()) == 0.0  # the margin is outside the mask
 
 
-def test_instance_depth_joint_lets_l_gc_train_depth_net(batch):
+def _depth_net_gets_a_gradient(batch, instance_depth: str, term: str) -> bool:
     depth_net, obj_net = _nets()
-    w = stage_weights("joint", instance_depth="joint")
+    w = stage_weights("joint", instance_depth=instance_depth)
     terms, _ = forward_losses(batch, depth_net, obj_net, "joint", w)
-    terms["L_gc"].backward()
-    assert any(p.grad is not None and float(p.grad.abs().sum()) > 0
+    terms[term].backward()
+    return any(p.grad is not None and float(p.grad.abs().sum()) > 0
                for p in depth_net.parameters())
+
+
+@pytest.mark.parametrize("instance_depth, gc_trains_depth", [("joint", True),
+                                                             ("photometric", False),
+                                                             ("detached", False)])
+def test_instance_depth_says_whether_l_gc_trains_depth_net(batch, instance_depth,
+                                                           gc_trains_depth):
+    assert _depth_net_gets_a_gradient(batch, instance_depth, "L_gc") == gc_trains_depth
+
+
+def test_instance_depth_photometric_trains_depth_net_through_l_p_on_instance_pixels(batch):
+    """L_p's static pixels train Depth-net in every variant; on instance pixels only where
+    asked: the gradient with 'photometric' is the detached one plus the instance pixels'."""
+    grads = {}
+    for variant in ("detached", "photometric"):
+        depth_net, obj_net = _nets()
+        terms, _ = forward_losses(batch, depth_net, obj_net, "joint",
+                                  stage_weights("joint", instance_depth=variant))
+        terms["L_p"].backward()
+        grads[variant] = torch.cat([p.grad.flatten() for p in depth_net.parameters()
+                                    if p.grad is not None])
+    assert float((grads["photometric"] - grads["detached"]).abs().max()) > 0
 
 
 @pytest.mark.parametrize("detach", [True, False])
