@@ -350,3 +350,18 @@ def test_min_reprojection_changes_only_l_p(batch):
     assert float(best["L_p"]) < float(mean["L_p"])
     for k in ("L_lrp", "L_disp", "L_gc"):
         assert float(best[k]) == pytest.approx(float(mean[k]), rel=1e-6)
+
+
+@pytest.mark.parametrize("flag, values", [("--instance-depth", "INSTANCE_DEPTH"),
+                                          ("--instance-stereo", "INSTANCE_STEREO")])
+def test_train_command_offers_every_value_of_the_switch(flag, values):
+    import argparse
+
+    from kitti_prep.commands import train as train_command
+    from kitti_prep.train import loss_weights
+
+    parser = argparse.ArgumentParser()
+    train_command.add_parser(parser.add_subparsers())
+    sub = parser._subparsers._group_actions[0].choices["train"]
+    action = next(a for a in sub._actions if flag in a.option_strings)
+    assert tuple(action.choices) == getattr(loss_weights, values)
