@@ -30,6 +30,8 @@ import os
 import sys
 from pathlib import Path
 
+import numpy as np
+
 VEHICLES = (3, 6, 8)
 """COCO ids of the rigid classes scored as vehicles (car, bus, truck)."""
 GROUPS = ("moving", "parked", "rest")
@@ -37,8 +39,8 @@ NEAR_M = 10.0
 ERODE_PX = 9
 
 
-def score_frame(pred: "np.ndarray", depth: "np.ndarray", moving: "np.ndarray",
-                parked: "np.ndarray", fx_baseline: float) -> dict:
+def score_frame(pred: np.ndarray, depth: np.ndarray, moving: np.ndarray, parked: np.ndarray,
+                fx_baseline: float) -> dict:
     """Outlier counts of one frame.
 
     Args:
@@ -55,7 +57,6 @@ def score_frame(pred: "np.ndarray", depth: "np.ndarray", moving: "np.ndarray",
         predicted / exact disparity, or None without pixels).
     """
     import cv2
-    import numpy as np
 
     valid = np.isfinite(depth) & (depth > 0) & (depth < 80)
     d_gt = fx_baseline / np.where(valid, depth, 1.0)
@@ -83,7 +84,6 @@ def score_frame(pred: "np.ndarray", depth: "np.ndarray", moving: "np.ndarray",
 
 def summarise(frames: list[dict]) -> dict:
     """The groups' figures over :func:`score_frame` results (module docstring)."""
-    import numpy as np
 
     def pct(a: int, n: int) -> float | None:
         return round(100.0 * a / n, 2) if n else None
@@ -118,7 +118,6 @@ def _key(sample: dict) -> tuple[str, int]:
 def run(checkpoint: Path, shards: Path, root: Path, split: str, every: int) -> dict:
     """Score frame t of every ``every``-th triplet of ``shards`` (module docstring)."""
     import cv2
-    import numpy as np
     import torch
 
     from kitti_prep.shards import ShardDataset
