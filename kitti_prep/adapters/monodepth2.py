@@ -29,12 +29,12 @@ A split line names one triplet and the camera of its target frame, as monodepth2
     "kp_instances"                         (3, height, width) uint8, aligned instance maps of
                                            t-1, t, t+1 (0 = background; all 0 for "r" lines)
 
-In a DataLoader worker the images stay uint8 and travel through shared slots that the worker
-reuses (:mod:`kitti_prep.train.transport`: a quarter of the bytes of float32, and no new shared
-memory per batch); the main process writes them as float32 ``x / 255`` into the batch when it
-unpickles it, so a trainer receives, with or without workers, what torch's default collate of
-the float32 samples gives (keys, shapes, dtypes and values). monodepth2's ``trainer.py`` runs
-unmodified.
+In a DataLoader worker a batch's tensors are written, images already float32 ``x / 255``, into
+shared memory that the worker reuses, laid out as the collated batch
+(:mod:`kitti_prep.train.transport`); the main process receives views of it, with nothing to
+copy or convert, so a trainer receives, with or without workers, what torch's default collate
+of the float32 samples gives (keys, shapes, dtypes and values). monodepth2's ``trainer.py``
+runs unmodified.
 
 Augmentation as in monodepth2 (``is_train`` only): colour jitter with probability 1/2 (the same
 draw for every frame and scale, see :mod:`kitti_prep.adapters.color_jitter`) and a horizontal
@@ -74,7 +74,7 @@ from torch.utils.data import Dataset, get_worker_info
 from kitti_prep.adapters.color_jitter import Jitter
 from kitti_prep.errors import ConfigError
 from kitti_prep.geometry import scale_intrinsics
-from kitti_prep.train.transport import ship
+from kitti_prep.train.transport import ship, ship_batch
 
 FULL_RES_SHAPE = (375, 1242)
 """(height, width) of ``depth_gt``: monodepth2 evaluates every KITTI frame at this size."""
@@ -159,6 +159,15 @@ class KittiPrepMonoDataset(Dataset):
         if get_worker_info() is None:
             return to_float(inputs)
         return ship(self, inputs, list(inputs), to_float=[k for k in inputs if _is_image(k)])
+
+    def __getitems__(self, indices) -> list[dict]:
+        """The samples of one batch (the DataLoader calls this with a batch's indices); from a
+        worker they travel together, as their collated batch (module docstring)."""
+        samples = [self._sample(index) for index in indices]
+        if get_worker_info() is None or not samples:
+            return [to_float(inputs) for inputs in samples]
+        return ship_batch(self, samples, list(samples[0]),
+                          to_float=[k for k in samples[0] if _is_image(k)])
 
     def _sample(self, index: int) -> dict:
         """The sample dict with its images still (3, h_s, w_s) uint8."""

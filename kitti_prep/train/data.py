@@ -4,7 +4,7 @@
 lazily and again in every DataLoader worker (handles are dropped on pickling and on fork). A
 sample is a dict of tensors (images stay ``uint8`` and channels-last so that workers only copy
 bytes; :func:`to_float_images` makes ``(B, 3, 3, H, W)`` floats on the device; from a DataLoader
-worker the images and instance maps travel through reused shared slots,
+worker a batch's tensors travel together through reused shared memory,
 :mod:`kitti_prep.train.transport`, and arrive as torch's default collate gives them)::
 
     key            str
@@ -58,7 +58,7 @@ import torch
 from torch.utils.data import Dataset, Sampler, get_worker_info
 
 from kitti_prep.errors import ConfigError, ShapeError
-from kitti_prep.train.transport import ship
+from kitti_prep.train.transport import ship, ship_batch
 
 FLIPS = ("none", "swap", "mirror")
 _S = np.diag([-1.0, 1.0, 1.0, 1.0])
@@ -221,6 +221,20 @@ class TripletDataset(Dataset):
         self._epoch.fill_(int(epoch))
 
     def __getitem__(self, item) -> dict:
+        sample = self._make(item)
+        if get_worker_info() is None:
+            return sample
+        return ship(self, sample, [k for k in sample if k != "key"])
+
+    def __getitems__(self, items) -> list[dict]:
+        """The samples of one batch (the DataLoader calls this with a batch's indices); from a
+        worker they travel together, as their collated batch (:mod:`kitti_prep.train.transport`)."""
+        samples = [self._make(item) for item in items]
+        if get_worker_info() is None or not samples:
+            return samples
+        return ship_batch(self, samples, [k for k in samples[0] if k != "key"])
+
+    def _make(self, item) -> dict:
         index, position = item if isinstance(item, tuple) else (item, None)
         entropy = ([self.seed, self.epoch, int(index)] if position is None
                    else [self.seed, position])
@@ -256,9 +270,7 @@ class TripletDataset(Dataset):
             "flipped": torch.tensor(bool(flipped)),
             "depth_frame": torch.tensor(depth_frame, dtype=torch.int64),
         }
-        if get_worker_info() is None:
-            return sample
-        return ship(self, sample, [k for k in sample if k != "key"])
+        return sample
 
     def _limit_instances(self, s: dict) -> dict:
         cls = np.asarray(s["instance_class"], np.int64)

@@ -159,7 +159,8 @@ def _assert_same_batches(got, expected):
 
 
 @pytest.mark.parametrize("draws", [(0.9, 0.9), (0.9, 0.1), (0.1, 0.1)])  # jitter, flip
-def test_a_worker_batch_arrives_as_the_main_process_batch(build96, draws, monkeypatch):
+@pytest.mark.parametrize("together", [True, False])  # __getitems__, or __getitem__ per sample
+def test_a_worker_batch_arrives_as_the_main_process_batch(build96, draws, together, monkeypatch):
     ds = _dataset(build96, is_train=True)
     expected_draws, worker_draws = iter(draws * 2), iter(draws * 2)
     random.seed(7)
@@ -168,12 +169,15 @@ def test_a_worker_batch_arrives_as_the_main_process_batch(build96, draws, monkey
     random.seed(7)
     monkeypatch.setattr(random, "random", lambda: next(worker_draws))
     monkeypatch.setattr(monodepth2, "get_worker_info", lambda: object())  # as in a worker
-    batch = default_collate([ds[0], ds[2]])
-    assert isinstance(batch, ShippedSample)
-    assert set(batch) == {SLOT_KEY} and batch[SLOT_KEY].tolist() == [0, 1]  # all in the slots
-    _assert_same_batches(ForkingPickler.loads(ForkingPickler.dumps(batch)), expected)
-    busy = ds._kp_worker_slots.segments[0][1]
-    assert busy[:2].tolist() == [0, 0]  # read and freed: the next samples reuse the slots
+    batch = default_collate(ds.__getitems__([0, 2]) if together else [ds[0], ds[2]])
+    assert isinstance(batch, ShippedSample) and set(batch) == {SLOT_KEY}  # all in the regions
+    assert batch[SLOT_KEY].tolist() == ([[0, 0], [0, 1]] if together else [[0, 0], [1, 0]])
+    arrived = ForkingPickler.loads(ForkingPickler.dumps(batch))
+    _assert_same_batches(arrived, expected)
+    busy = [int(r[0]) for r in ds._kp_worker_slots.regions]
+    assert busy == ([1] if together else [0, 0])  # a batch of views holds its region
+    del arrived
+    assert [int(r[0]) for r in ds._kp_worker_slots.regions] == [0] * len(busy)
 
 
 @pytest.mark.parametrize("batch_size", [2, None])

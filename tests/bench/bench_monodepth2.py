@@ -1,6 +1,6 @@
 """Benchmark the monodepth2 adapter through torch's DataLoader at 192x640; print JSON.
 
-Run: ``.venv/bin/python tests/bench/bench_monodepth2.py [--frames 34] [--samples 240]
+Run: ``.venv/bin/python tests/bench/bench_monodepth2.py [--frames 34] [--samples 600]
 [--batch 12] [--rounds 2] [--monodepth2 CHECKOUT]``
 
 Data: the synthetic generator writes a ``raw`` drive at 192x640 and ``kitti_prep.build``
@@ -17,7 +17,10 @@ PNGs with the same options, side by side (``img_ext=".png"``, lines ``<date>/<dr
 <side>``). Two shims make its 2019 code run on today's libraries, neither changing its work:
 ``PIL.Image.ANTIALIAS`` is ``LANCZOS`` (the same filter, renamed), and
 ``ColorJitter.get_params``, which now returns the drawn numbers, returns a function applying
-that one draw as ``ColorJitter`` does (what it returned when monodepth2 was written).
+that one draw as ``ColorJitter`` does (what it returned when monodepth2 was written). The
+synthetic drive has velodyne scans, which make monodepth2's dataset build ``depth_gt`` for every
+sample; the shards have none (the ``depth_gt`` stage is off by default), so its ``load_depth``
+is turned off and both datasets make the same keys.
 
 Figures (each with the load average, 1 min, before and after it: the cores are shared, so the
 CPU times are the figures to compare; wall-clock rates only within one run):
@@ -25,18 +28,23 @@ CPU times are the figures to compare; wall-clock rates only within one run):
   into the shard read, the colour jitter, the float conversion and the rest (pyramid, flips, K,
   extras).
 - ``moving_a_ready_sample_2_workers``: two workers returning one sample made beforehand, so
-  that the CPU per item is the cost of moving it alone: as float32 through torch's collate (what
-  crossed from workers before: each key stacked into new shared memory, one page fault per
-  4 KiB in the worker and again in the main process) and ``shipped`` through reused shared
-  slots (:mod:`kitti_prep.train.transport`, what crosses now).
+  that the CPU per item is the cost of moving it alone: as float32 through torch's collate (each
+  key stacked into new shared memory, one page fault per 4 KiB in the worker and again in the
+  main process) and ``shipped``, written with its batch, as float32, into a shared region the
+  worker reuses, which the main process receives as views (:mod:`kitti_prep.train.transport`,
+  what crosses now).
 - ``loaders``: for each dataset and W = 0 and 2 workers, ``--rounds`` interleaved runs of
-  ``DataLoader(random sampler, batch, num_workers=W)`` over one long epoch (workers start
-  once), after two warm-up batches: wall-clock ``samples_per_s``, and the CPU time per item
-  (user + system, and system alone) of the main process and of the workers over the whole
-  epoch; ``cpu_ms_per_item`` is their sum and ``two_idle_cores_samples_per_s`` what that CPU
-  time gives on two idle cores (``2000 / cpu_ms_per_item`` with workers).
-- ``ratios``: kitti-prep against monodepth2 per W: of wall-clock rates (medians over rounds)
-  and of CPU per item.
+  ``DataLoader(random sampler, batch, num_workers=W)`` over one epoch of ``--samples`` items
+  after four warm-up batches (tests/bench/loader_timing.py): wall-clock ``samples_per_s`` and
+  the CPU time per item (user + system, and system alone) of the main process and of the
+  workers; ``cpu_ms_per_item`` is their sum over the whole epoch (worker start-up included,
+  which a short epoch pays) and ``steady_cpu_ms_per_item`` over the timed window (what each
+  further item costs: what a training epoch of tens of thousands of items pays);
+  ``two_idle_cores_samples_per_s`` is what that CPU time gives on two idle cores (``2000 /
+  cpu_ms_per_item`` with workers), ``steady_two_idle_cores_samples_per_s`` the same for the
+  steady state.
+- ``ratios``: kitti-prep against monodepth2 per W: of wall-clock rates, of CPU per item and of
+  steady CPU per item (medians over rounds).
 """
 
 from __future__ import annotations
@@ -47,54 +55,33 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import resource  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import cv2  # noqa: E402
 import torch  # noqa: E402
-from torch.utils.data import DataLoader, Dataset, RandomSampler, get_worker_info  # noqa: E402
+from loader_timing import epoch  # noqa: E402
+from torch.utils.data import Dataset, get_worker_info  # noqa: E402
 
 SIZE = (192, 640)
 FRAME_IDS = [0, -1, 1, "s"]
-WHO = (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)  # main process, joined workers
 
 
 def throughput(ds, workers: int, samples: int, batch: int) -> dict:
-    """Items per second after two warm-up batches, and the CPU per item of the whole run."""
-    g = torch.Generator().manual_seed(0)
-    sampler = RandomSampler(ds, replacement=True, num_samples=samples + 2 * batch, generator=g)
-    loader = DataLoader(ds, batch_size=batch, sampler=sampler, num_workers=workers, drop_last=True)
-    cpu0 = [_cpu_s(w) for w in WHO]
-    seen, t0 = 0, None
-    for j, b in enumerate(loader):
-        if j == 1:
-            t0 = time.perf_counter()
-        elif j > 1:
-            seen += b[("color", 0, 0)].shape[0]
-    rate = seen / (time.perf_counter() - t0)
-    del loader, b  # the workers are joined once the epoch ends: their CPU time is then counted
-    n = samples + 2 * batch
-    (main, main_sys), (workers, workers_sys) = (
-        [(b - a) / n * 1e3 for a, b in zip(c, _cpu_s(w))] for w, c in zip(WHO, cpu0))
-    total = main + workers
-    return {"samples_per_s": rate, "main_cpu_ms_per_item": main, "main_sys_ms_per_item": main_sys,
-            "workers_cpu_ms_per_item": workers, "workers_sys_ms_per_item": workers_sys,
-            "cpu_ms_per_item": total,
-            "two_idle_cores_samples_per_s": (2000 if workers else 1000) / total}
-
-
-def _cpu_s(who) -> tuple[float, float]:
-    """(user + system, system) CPU seconds so far of this process or of its joined children."""
-    r = resource.getrusage(who)
-    return r.ru_utime + r.ru_stime, r.ru_stime
+    """One epoch through the DataLoader (tests/bench/loader_timing.py), with what its CPU per
+    item gives on two idle cores, over the whole epoch and in the steady state."""
+    r = epoch(ds, workers, samples, batch, count=lambda b: b[("color", 0, 0)].shape[0])
+    cores = 2000 if workers else 1000
+    r["two_idle_cores_samples_per_s"] = cores / r["cpu_ms_per_item"]
+    r["steady_two_idle_cores_samples_per_s"] = cores / r["steady_cpu_ms_per_item"]
+    return r
 
 
 class Ready(Dataset):
     """One sample made once, returned as is (``float32``: what crossed from a worker before)
-    or shipped through shared slots from a worker (``shipped``: what crosses now): the cost of
-    moving a sample alone."""
+    or shipped with its batch through a shared region from a worker (``shipped``: what crosses
+    now): the cost of moving a sample alone."""
 
     def __init__(self, sample: dict, how: str):
         self.sample, self.how = sample, how
@@ -103,13 +90,18 @@ class Ready(Dataset):
         return 10 ** 6
 
     def __getitem__(self, i):
+        from kitti_prep.adapters.monodepth2 import to_float
+
+        return to_float(self.sample)
+
+    def __getitems__(self, indices):
         from kitti_prep.adapters.monodepth2 import _is_image, to_float
-        from kitti_prep.train.transport import ship
+        from kitti_prep.train.transport import ship_batch
 
         if self.how == "float32" or get_worker_info() is None:
-            return to_float(self.sample)
-        return ship(self, self.sample, list(self.sample),
-                    to_float=[k for k in self.sample if _is_image(k)])
+            return [to_float(self.sample) for _ in indices]
+        return ship_batch(self, [self.sample] * len(indices), list(self.sample),
+                          to_float=[k for k in self.sample if _is_image(k)])
 
 
 def breakdown(ds, samples: int) -> dict:
@@ -168,7 +160,6 @@ def measured(fn, *args) -> dict:
 def monodepth2_dataset(checkout: Path, root: Path, lines: list[str]):
     """monodepth2's own ``KITTIRAWDataset`` over the synthetic drive's PNGs (module docstring)."""
     import sys
-    import types
 
     import PIL.Image
     from torchvision import transforms
@@ -176,17 +167,15 @@ def monodepth2_dataset(checkout: Path, root: Path, lines: list[str]):
     if not hasattr(PIL.Image, "ANTIALIAS"):
         PIL.Image.ANTIALIAS = PIL.Image.LANCZOS
     transforms.ColorJitter.get_params = staticmethod(_jitter_of_one_draw(transforms))
-    try:
-        import skimage.transform  # noqa: F401  (monodepth2 resizes its velodyne depth with it)
-    except ImportError:  # the synthetic drive has no velodyne scans: never called
-        sys.modules["skimage"] = sys.modules["skimage.transform"] = types.ModuleType("skimage")
     sys.path.insert(0, str(checkout))
     from datasets import KITTIRAWDataset
 
     dates = {p.parent.name for p in root.glob("*/*_sync")}
     mono_lines = [f"{next(iter(dates))}/{line}" for line in lines]
-    return KITTIRAWDataset(str(root), mono_lines, SIZE[0], SIZE[1], FRAME_IDS, 4, is_train=True,
-                           img_ext=".png")
+    ds = KITTIRAWDataset(str(root), mono_lines, SIZE[0], SIZE[1], FRAME_IDS, 4, is_train=True,
+                         img_ext=".png")
+    ds.load_depth = False  # the shards have no depth_gt (its stage is off): neither side loads depth
+    return ds
 
 
 def _jitter_of_one_draw(transforms):
@@ -216,7 +205,7 @@ def _median(values):
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=34)
-    ap.add_argument("--samples", type=int, default=240)
+    ap.add_argument("--samples", type=int, default=600)
     ap.add_argument("--batch", type=int, default=12)
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--monodepth2", type=Path, help="a nianticlabs/monodepth2 checkout")
@@ -265,7 +254,8 @@ def main() -> None:
                     result["loaders"][name][f"workers_{w}"].append(
                         measured(throughput, d, w, args.samples, args.batch))
     loaders = result["loaders"]
-    med = {name: {w: {k: _median([r[k] for r in runs]) for k in ("samples_per_s", "cpu_ms_per_item")}
+    med = {name: {w: {k: _median([r[k] for r in runs])
+                      for k in ("samples_per_s", "cpu_ms_per_item", "steady_cpu_ms_per_item")}
                   for w, runs in per_w.items()} for name, per_w in loaders.items()}
     result["medians"] = med
     if "monodepth2" in med:
@@ -273,16 +263,21 @@ def main() -> None:
             "samples_per_s": round(med["kitti_prep"][w]["samples_per_s"]
                                    / med["monodepth2"][w]["samples_per_s"], 1),
             "cpu_per_item": round(med["monodepth2"][w]["cpu_ms_per_item"]
-                                  / med["kitti_prep"][w]["cpu_ms_per_item"], 1)} for w in med["kitti_prep"]}
+                                  / med["kitti_prep"][w]["cpu_ms_per_item"], 1),
+            "steady_cpu_per_item": round(med["monodepth2"][w]["steady_cpu_ms_per_item"]
+                                         / med["kitti_prep"][w]["steady_cpu_ms_per_item"], 1)}
+            for w in med["kitti_prep"]}
     rate = med["kitti_prep"]["workers_2"]["samples_per_s"]
     idle = 2000 / med["kitti_prep"]["workers_2"]["cpu_ms_per_item"]
+    steady = 2000 / med["kitti_prep"]["workers_2"]["steady_cpu_ms_per_item"]
+    ratio = result.get("ratios", {}).get("workers_2", {})
     result["target"] = {
         "samples_per_s_2_workers": 150, "ratio_vs_monodepth2_2_workers": 10,
         "samples_per_s": round(rate, 1), "two_idle_cores_samples_per_s": round(idle, 1),
-        "met_wall_clock": rate >= 150 and result.get("ratios", {}).get("workers_2", {}).get(
-            "samples_per_s", 0) >= 10,
-        "met_by_cpu_time": idle >= 150 and result.get("ratios", {}).get("workers_2", {}).get(
-            "cpu_per_item", 0) >= 10}
+        "steady_two_idle_cores_samples_per_s": round(steady, 1),
+        "met_wall_clock": rate >= 150 and ratio.get("samples_per_s", 0) >= 10,
+        "met_by_cpu_time": idle >= 150 and ratio.get("cpu_per_item", 0) >= 10,
+        "met_by_steady_cpu_time": steady >= 150 and ratio.get("steady_cpu_per_item", 0) >= 10}
     print(json.dumps(result, indent=1))
 
 
