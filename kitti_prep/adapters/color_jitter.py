@@ -71,15 +71,14 @@ class Jitter:
         return out if out is not image else image.copy()
 
 
-_RAMP = np.repeat(np.tile(np.arange(256, dtype=np.uint8), 4)[None, :, None], 3, axis=2)
-"""(1, 1024, 3) uint8: every grey level in every channel, a multiple of any SIMD width long."""
-
-
 def _blend_constant(image: np.ndarray, value: int, factor: float) -> np.ndarray:
-    """:func:`_blend` with a constant degenerate image, as a 256-entry table: the table is that
-    same ``cv2.addWeighted`` applied to every grey level, so the output is identical."""
-    table = cv2.addWeighted(_RAMP, factor, np.full_like(_RAMP, value), 1.0 - factor, 0.0)
-    return cv2.LUT(image, table[0, :256, 0])
+    """:func:`_blend` with a constant degenerate image ``value``, without making that image:
+    ``cv2.addWeighted`` of the image with itself at weight 0 and the constant's share as
+    ``gamma``, computed in float32 as ``addWeighted`` computes ``value * (1 - factor)``, so the
+    output is the same, value for value (tests/adapters/test_color_jitter.py checks every grey
+    level)."""
+    share = float(np.float32(value) * np.float32(1.0 - factor))
+    return cv2.addWeighted(image, factor, image, 0.0, share)
 
 
 def _blend(image: np.ndarray, degenerate: np.ndarray, factor: float) -> np.ndarray:

@@ -45,15 +45,15 @@ def test_identity_parameters_change_nothing():
 
 
 @pytest.mark.parametrize("shape", [(192, 640, 3), (24, 80, 3), (7, 13, 3)])
-def test_constant_blend_table_equals_opencv_blend(shape):
-    """Brightness and contrast blend with a constant image through a 256-entry table: every
-    grey level of every channel comes out as cv2.addWeighted with that constant image gives it."""
+def test_constant_blend_equals_opencv_blend_with_the_constant_image(shape):
+    """Brightness and contrast blend with a constant image without making it: every grey level
+    of every channel comes out as cv2.addWeighted with that constant image gives it."""
     from kitti_prep.adapters.color_jitter import _blend, _blend_constant
 
     rng = np.random.default_rng(shape[0])
     levels = np.resize(np.arange(256, dtype=np.uint8), shape)  # every value at several places
-    for _ in range(200):
+    for k in range(400):
         image = rng.permutation(levels.ravel()).reshape(shape)
-        factor, value = rng.uniform(0.5, 1.5), int(rng.integers(0, 256))
+        factor, value = rng.uniform(0.5, 1.5), int(rng.integers(0, 256)) if k % 4 else 0
         expected = _blend(image, np.full_like(image, value), factor)
         np.testing.assert_array_equal(_blend_constant(image, value, factor), expected)
