@@ -10,8 +10,9 @@ between the processes.
 Here a worker writes a batch's tensors into a *region*: a block of shared memory it allocates
 once and reuses, laid out key by key as the collated batch (each key's rows contiguous, shape
 ``(B, *shape)``), with chosen uint8 keys already converted to float32 ``x / 255``. The collated
-batch that the DataLoader pickles carries only the region and row numbers (and any values that
-are not tensors, e.g. strings). When the main process unpickles it (the DataLoader's result
+batch that the DataLoader pickles carries only the region and row numbers, as strings (and any
+values that are not tensors, e.g. keys), so it holds no tensor and passes no descriptor; a
+region's shared-memory descriptor goes with the first batch written into it. When the main process unpickles it (the DataLoader's result
 queue, or its pin-memory thread), the batch tensors are views of the region: nothing is copied
 or converted there. The region stays busy while any of those tensors (or a view of one) lives,
 and the worker reuses it once they are all gone; a worker adds regions while all of its own are
@@ -47,7 +48,9 @@ import numpy as np
 import torch
 
 SLOT_KEY = "_kp_slot"
-"""Key under which a shipped sample carries ``(region, row)`` (removed on arrival)."""
+"""Key under which a shipped sample carries ``"region:row"`` (removed on arrival): a string,
+which torch's collate gathers into a list, so a batch holds no tensor of its own that would cost
+a shared-memory file and a descriptor per batch."""
 _ALIGN = 64
 _HEADER = _ALIGN
 """Bytes before a region's data: byte 0 is 1 while the region is busy, bytes 8-15 its rows."""
@@ -97,6 +100,7 @@ class _WorkerRegions:
         self.layout = layout
         self.pid = os.getpid()
         self.regions: list[torch.Tensor] = []
+        self.sent: set[int] = set()  # regions the main process has been given
 
     def put(self, samples: list[dict]) -> int:
         """Write the samples into a free region as rows 0..n-1; return the region's number."""
@@ -149,10 +153,13 @@ class ShippedSample(dict):
         return out
 
     def __reduce__(self):
+        # A region travels (as a shared-memory descriptor) with its first batch only: it is
+        # reused only after the main process freed it, so after it arrived there.
         slots = self._slots
-        numbers = sorted(set(self[SLOT_KEY].reshape(-1, 2)[:, 0].tolist()))
-        return _arrive, (dict(self), slots.pid, {i: slots.regions[i] for i in numbers},
-                         slots.layout)
+        numbers = {number for number, _ in _pairs(self[SLOT_KEY])}
+        new = {i: slots.regions[i] for i in sorted(numbers - slots.sent)}
+        slots.sent.update(new)
+        return _arrive, (dict(self), (slots.pid, id(slots)), new, slots.layout)
 
 
 def ship_batch(owner, samples: list[dict], bulk, to_float=()) -> list[ShippedSample]:
@@ -189,7 +196,7 @@ def ship_batch(owner, samples: list[dict], bulk, to_float=()) -> list[ShippedSam
     out = []
     for row, sample in enumerate(samples):
         shipped = ShippedSample({k: v for k, v in sample.items() if k not in slots.layout.bulk})
-        shipped[SLOT_KEY] = torch.tensor([number, row], dtype=torch.int64)
+        shipped[SLOT_KEY] = f"{number}:{row}"
         shipped._slots = slots
         out.append(shipped)
     return out
@@ -212,7 +219,9 @@ def ship(owner, sample: dict, bulk, to_float=()) -> ShippedSample:
 
 
 _pool: list[np.ndarray] = []
-_received: dict[int, dict[int, torch.Tensor]] = {}
+_received: dict[tuple[int, int], dict[int, torch.Tensor]] = {}
+"""The regions of each sender, ``(worker pid, id of its _WorkerRegions)``: a worker may ship
+for several datasets (e.g. a ``ConcatDataset``), each numbering its own regions."""
 _lock = threading.Lock()
 
 
@@ -226,15 +235,17 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def _keep_mapped(worker_pid: int, regions: dict) -> None:
-    """Hold the regions of live workers, so that the next batches find them in torch's cache
-    of mapped shared memory instead of mapping them anew; forget exited workers."""
+def _keep_mapped(sender: tuple[int, int], regions: dict) -> dict:
+    """Add a sender's newly sent regions to those it sent before (each region travels once,
+    and later batches name it by number) and return them all; forget exited workers' regions.
+    Held here, mapped regions are also found in torch's cache instead of being mapped anew."""
     with _lock:
-        if worker_pid not in _received:
-            for pid in [p for p in _received if not _alive(p)]:
-                del _received[pid]
-            _received[worker_pid] = {}
-        _received[worker_pid].update(regions)
+        if sender not in _received:
+            for old in [k for k in _received if not _alive(k[0])]:
+                del _received[old]
+            _received[sender] = {}
+        _received[sender].update(regions)
+        return _received[sender]
 
 
 def _release(region: torch.Tensor) -> None:
@@ -256,13 +267,18 @@ def _buffer(nbytes: int) -> np.ndarray:
         return buf
 
 
-def _arrive(inputs: dict, worker_pid: int, regions: dict, layout: _Layout) -> dict:
+def _pairs(slot) -> list[tuple[int, int]]:
+    """``(region, row)`` of each sample: ``slot`` is one ``"region:row"`` or a list of them."""
+    return [tuple(int(v) for v in p.split(":")) for p in ([slot] if isinstance(slot, str) else slot)]
+
+
+def _arrive(inputs: dict, sender: tuple[int, int], new_regions: dict, layout: _Layout) -> dict:
     """The batch (or sample) with its bulk tensors in place: views of the region when the
     rows are one region's 0..n-1 in order (a batch from ``ship_batch``), else copies."""
-    _keep_mapped(worker_pid, regions)
+    regions = _keep_mapped(sender, new_regions)
     slot = inputs.pop(SLOT_KEY)
-    lead = tuple(slot.shape[:-1])
-    pairs = [tuple(p) for p in slot.reshape(-1, 2).tolist()]
+    lead = () if isinstance(slot, str) else (len(slot),)
+    pairs = _pairs(slot)
     first = pairs[0][0]
     if pairs == [(first, row) for row in range(len(pairs))]:
         bulk = _views(regions[first], layout, len(pairs), lead)

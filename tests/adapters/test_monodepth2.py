@@ -171,7 +171,7 @@ def test_a_worker_batch_arrives_as_the_main_process_batch(build96, draws, togeth
     monkeypatch.setattr(monodepth2, "get_worker_info", lambda: object())  # as in a worker
     batch = default_collate(ds.__getitems__([0, 2]) if together else [ds[0], ds[2]])
     assert isinstance(batch, ShippedSample) and set(batch) == {SLOT_KEY}  # all in the regions
-    assert batch[SLOT_KEY].tolist() == ([[0, 0], [0, 1]] if together else [[0, 0], [1, 0]])
+    assert batch[SLOT_KEY] == (["0:0", "0:1"] if together else ["0:0", "1:0"])
     arrived = ForkingPickler.loads(ForkingPickler.dumps(batch))
     _assert_same_batches(arrived, expected)
     busy = [int(r[0]) for r in ds._kp_worker_slots.regions]

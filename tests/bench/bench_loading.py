@@ -20,16 +20,18 @@ Readers, each returning the same tensors (left and right (3, H, W, 3) uint8, K):
 Figures:
 - ``samples_per_s``: wall-clock throughput through ``torch.utils.data.DataLoader`` (batch 4,
   one long random epoch as in training, so workers start once) with 0, 1 and 2 worker
-  processes, after two warm-up batches. The machine has two
+  processes, after four warm-up batches (tests/bench/loader_timing.py). The machine has two
   cores shared with other users: the load average is reported next to it, and wall-clock
   figures are only comparable within one run.
 - ``cpu_ms_per_sample``: CPU time of this process per sample with 0 workers
   (``time.process_time``, single thread), which does not depend on the load.
 - ``cpu_ms_per_item_through_loader``: CPU time per sample of the main process and the workers
-  together over each DataLoader run (``getrusage`` of the process and its joined children):
-  with workers it includes moving the samples (the shards' images travel through reused shared
-  slots, :mod:`kitti_prep.train.transport`; the other readers' through torch's collate);
-  ``cpu_ratio_jpeg_vs_shards_through_loader`` compares the readers by it.
+  together over each DataLoader run, worker start-up included (``getrusage`` of the process
+  and its joined children): with workers it includes moving the samples (the shards' batches
+  travel through reused shared regions, :mod:`kitti_prep.train.transport`; the other readers'
+  through torch's collate); ``cpu_ratio_jpeg_vs_shards_through_loader`` compares the readers
+  by it. ``steady_cpu_ms_per_item_through_loader`` and its ratio: the same after the warm-up
+  batches (what each further item of a long epoch costs).
 """
 
 from __future__ import annotations
@@ -40,7 +42,6 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import resource  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -48,7 +49,8 @@ from pathlib import Path  # noqa: E402
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from torch.utils.data import DataLoader, Dataset, RandomSampler  # noqa: E402
+from loader_timing import epoch  # noqa: E402
+from torch.utils.data import Dataset  # noqa: E402
 
 SIZE = (192, 640)
 
@@ -110,30 +112,10 @@ def write_strips(shards: Path, root: Path) -> list[str]:
 
 
 def throughput(ds, workers: int, samples: int, batch: int = 4,
-               count=lambda b: len(b["key"])) -> tuple[float, float]:
-    """Samples per second of one long shuffled epoch (as in training: one sampler, workers
-    started once), timed after two warm-up batches, ``count(batch)`` a batch's sample count;
-    and the CPU milliseconds per sample of the main process and the workers together."""
-    g = torch.Generator().manual_seed(0)
-    sampler = RandomSampler(ds, replacement=True, num_samples=samples + 2 * batch, generator=g)
-    loader = DataLoader(ds, batch_size=batch, sampler=sampler, num_workers=workers,
-                        drop_last=True)
-    cpu0 = _cpu_s()
-    seen, t0 = 0, None
-    for j, b in enumerate(loader):
-        if j == 1:
-            t0 = time.perf_counter()
-        elif j > 1:
-            seen += count(b)
-    rate = seen / (time.perf_counter() - t0)
-    del loader, b  # the workers are joined once the epoch ends: their CPU time is then counted
-    return rate, (_cpu_s() - cpu0) / (samples + 2 * batch) * 1e3
-
-
-def _cpu_s() -> float:
-    """CPU seconds so far of this process and its joined children (DataLoader workers)."""
-    return sum(r.ru_utime + r.ru_stime
-               for r in map(resource.getrusage, (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)))
+               count=lambda b: len(b["key"])) -> dict:
+    """One long shuffled epoch (as in training: one sampler, workers started once) through
+    the DataLoader, timed after four warm-up batches (tests/bench/loader_timing.py)."""
+    return epoch(ds, workers, samples, batch, count)
 
 
 def cpu_per_sample(ds, samples: int) -> float:
@@ -185,23 +167,31 @@ def main() -> None:
             "samples_per_s": {},
         }
         result["cpu_ms_per_item_through_loader"] = {}
+        result["steady_cpu_ms_per_item_through_loader"] = {}
         for name, ds in readers.items():
             runs = {f"workers_{w}": throughput(ds, w, args.samples) for w in (0, 1, 2)}
-            result["samples_per_s"][name] = {w: round(r[0], 1) for w, r in runs.items()}
-            result["cpu_ms_per_item_through_loader"][name] = {w: round(r[1], 2) for w, r in runs.items()}
+            for field, into in (("samples_per_s", "samples_per_s"),
+                                ("cpu_ms_per_item", "cpu_ms_per_item_through_loader"),
+                                ("steady_cpu_ms_per_item", "steady_cpu_ms_per_item_through_loader")):
+                result[into][name] = {w: round(r[field], 2) for w, r in runs.items()}
         sps = result["samples_per_s"]
         cpu = result["cpu_ms_per_item_through_loader"]
+        steady = result["steady_cpu_ms_per_item_through_loader"]
         result["ratio_shards_vs_jpeg"] = {
             w: round(sps["shards"][w] / sps["jpeg"][w], 2) for w in sps["shards"]}
         result["cpu_ratio_jpeg_vs_shards_through_loader"] = {
             w: round(cpu["jpeg"][w] / cpu["shards"][w], 2) for w in cpu["shards"]}
+        result["steady_cpu_ratio_jpeg_vs_shards_through_loader"] = {
+            w: round(steady["jpeg"][w] / steady["shards"][w], 2) for w in steady["shards"]}
         result["cpu_ratio_jpeg_vs_shards"] = round(
             result["cpu_ms_per_sample"]["jpeg"] / result["cpu_ms_per_sample"]["shards"], 2)
         result["target"] = {"samples_per_s_2_workers": 300, "ratio_vs_jpeg": 3.0,
                             "met": sps["shards"]["workers_2"] >= 300
                             and result["ratio_shards_vs_jpeg"]["workers_2"] >= 3.0,
                             "ratio_met_by_cpu_time":
-                            result["cpu_ratio_jpeg_vs_shards_through_loader"]["workers_2"] >= 3.0}
+                            result["cpu_ratio_jpeg_vs_shards_through_loader"]["workers_2"] >= 3.0,
+                            "ratio_met_by_steady_cpu_time":
+                            result["steady_cpu_ratio_jpeg_vs_shards_through_loader"]["workers_2"] >= 3.0}
     result["load_average_before_after"] = [round(load_before[0], 2), round(os.getloadavg()[0], 2)]
     result["cpus"] = os.cpu_count()
     print(json.dumps(result, indent=1))

@@ -62,7 +62,7 @@ def test_a_batch_arrives_as_the_collated_samples_with_floats_as_views_of_its_reg
     owner = Owner()
     batch = _batch(owner, [0, 1, 2])
     assert set(batch) == {"index", SLOT_KEY}
-    assert batch[SLOT_KEY].tolist() == [[0, 0], [0, 1], [0, 2]]
+    assert batch[SLOT_KEY] == ["0:0", "0:1", "0:2"]  # strings: the batch holds no tensor of its own
     got = _arrived(batch)
     _assert_same(got, _expected([_sample(i) for i in range(3)]))
     region = owner._kp_worker_slots.regions[0]
@@ -92,7 +92,7 @@ def test_an_unbatched_sample_arrives_without_a_batch_dimension():
 def test_samples_shipped_one_by_one_arrive_copied_and_free_their_regions_at_once():
     owner = Owner()
     batch = default_collate([_ship(owner, i) for i in range(3)])
-    assert batch[SLOT_KEY].tolist() == [[0, 0], [1, 0], [2, 0]]
+    assert batch[SLOT_KEY] == ["0:0", "1:0", "2:0"]
     got = _arrived(batch)
     _assert_same(got, _expected([_sample(i) for i in range(3)]))
     assert _busy(owner) == [0, 0, 0]
@@ -101,11 +101,11 @@ def test_samples_shipped_one_by_one_arrive_copied_and_free_their_regions_at_once
 def test_busy_regions_are_not_reused_and_a_smaller_batch_takes_a_free_larger_region():
     owner = Owner()
     first, second = _batch(owner, [0, 1, 2]), _batch(owner, [3, 4, 5])  # neither arrived yet
-    assert [first[SLOT_KEY][0, 0].item(), second[SLOT_KEY][0, 0].item()] == [0, 1]
+    assert [first[SLOT_KEY][0], second[SLOT_KEY][0]] == ["0:0", "1:0"]
     held = _arrived(first)
     _assert_same(_arrived(second), _expected([_sample(i) for i in (3, 4, 5)]))
     last = _batch(owner, [6, 7])  # region 0 is held, region 1 is free again
-    assert last[SLOT_KEY][:, 0].tolist() == [1, 1] and len(owner._kp_worker_slots.regions) == 2
+    assert last[SLOT_KEY] == ["1:0", "1:1"] and len(owner._kp_worker_slots.regions) == 2
     _assert_same(_arrived(last), _expected([_sample(6), _sample(7)]))
     _assert_same(held, _expected([_sample(i) for i in (0, 1, 2)]))  # untouched by the others
 
@@ -132,16 +132,34 @@ def test_an_empty_batch_is_refused_with_a_message():
 def test_regions_of_exited_workers_are_forgotten():
     done = subprocess.Popen([sys.executable, "-c", "pass"])
     done.wait()  # exited and reaped: its pid names no process
-    transport._keep_mapped(done.pid, {})
-    assert done.pid in transport._received
+    transport._keep_mapped((done.pid, 1), {})
+    assert (done.pid, 1) in transport._received
     live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
     try:
-        transport._keep_mapped(live.pid, {})
-        assert done.pid not in transport._received and live.pid in transport._received
+        transport._keep_mapped((live.pid, 1), {})
+        assert (done.pid, 1) not in transport._received and (live.pid, 1) in transport._received
     finally:
         live.kill()
         live.wait()
-        transport._received.pop(live.pid, None)
+        transport._received.pop((live.pid, 1), None)
+
+
+def test_a_region_travels_with_its_first_batch_only():
+    owner = Owner()
+    first = _batch(owner, [0, 1])
+    assert list(first.__reduce__()[1][2]) == [0]  # the region itself, with the first batch
+    del first
+    _arrived(_batch(owner, [4, 5]))  # region 1 (region 0 never arrived, so stays busy)
+    second = _batch(owner, [2, 3])  # region 1 again, freed on arrival of the last
+    assert second[SLOT_KEY] == ["1:0", "1:1"] and second.__reduce__()[1][2] == {}  # by number
+    _assert_same(_arrived(second), _expected([_sample(2), _sample(3)]))
+
+
+def test_two_datasets_shipping_from_one_process_keep_their_regions_apart():
+    a, b = Owner(), Owner()
+    got_a, got_b = _arrived(_batch(a, [0, 1])), _arrived(_batch(b, [2, 3]))  # both region 0
+    _assert_same(got_a, _expected([_sample(0), _sample(1)]))
+    _assert_same(got_b, _expected([_sample(2), _sample(3)]))
 
 
 class Shipping(Dataset):
