@@ -73,7 +73,7 @@ def test_triplet_dataset_same_batches_with_workers(shards):
     plain = list(DataLoader(ds, batch_size=2, sampler=items, num_workers=0))
     multi = list(DataLoader(ds, batch_size=2, sampler=items, num_workers=2))
     for a, b in zip(plain, multi, strict=True):
-        assert list(b) == list(a) and b["key"] == a["key"]  # the images came through shared slots
+        assert list(b) == list(a) and b["key"] == a["key"]  # the images came through a shared region
         for k in a:
             if k != "key":
                 assert b[k].dtype == a[k].dtype and b[k].shape == a[k].shape, k
