@@ -177,7 +177,9 @@ def ship_batch(owner, samples: list[dict], bulk, to_float=()) -> list[ShippedSam
 
     Returns:
         The samples without their bulk tensors and with :data:`SLOT_KEY`, for the DataLoader
-        to collate and send.
+        to collate into one batch and send (the region is freed as a whole, so its samples
+        must not be split across batches; the DataLoader collates what ``__getitems__``
+        returns as one batch).
 
     Raises:
         ValueError: no samples; a sample whose keys, shapes or dtypes differ from the worker's
