@@ -192,3 +192,14 @@ def test_two_workers_deliver_what_the_main_process_makes(batch_size):
         kept = (kept + [(got, expected)])[-3:]
     for got, expected in kept:  # still what they were when they arrived
         _assert_same(got, expected)
+
+
+def test_two_workers_deliver_with_the_file_system_sharing_strategy_too():
+    before = torch.multiprocessing.get_sharing_strategy()
+    torch.multiprocessing.set_sharing_strategy("file_system")
+    try:
+        for got, expected in zip(DataLoader(Shipping(), batch_size=4, num_workers=2),
+                                 DataLoader(Shipping(), batch_size=4), strict=True):
+            _assert_same(got, expected)
+    finally:
+        torch.multiprocessing.set_sharing_strategy(before)
