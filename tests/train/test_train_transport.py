@@ -203,3 +203,9 @@ def test_two_workers_deliver_with_the_file_system_sharing_strategy_too():
             _assert_same(got, expected)
     finally:
         torch.multiprocessing.set_sharing_strategy(before)
+
+
+def test_two_spawned_workers_deliver_what_the_main_process_makes():
+    loader = DataLoader(Shipping(), batch_size=4, num_workers=2, multiprocessing_context="spawn")
+    for got, expected in zip(loader, DataLoader(Shipping(), batch_size=4), strict=True):
+        _assert_same(got, expected)
